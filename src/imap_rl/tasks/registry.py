@@ -1,0 +1,66 @@
+"""The single-agent tasks of the paper, with the settings that reproduce the zoo victims.
+
+* v4 dynamics (Gymnasium ``*-v4``): the public victims were trained on them;
+  Walker2d-v5 changed foot friction and Hopper-v5 returns differ by 1 per episode.
+* Ant uses ``use_contact_forces=True`` for the 111-dim observation of the zoo victims.
+* ε is the radius of the ℓ∞ ball in the victim's normalised observation space.
+* The adversary's extrinsic reward is a black-box surrogate of victim failure computed
+  from the forward velocity only, never the victim's training reward (SPEC "Objective"):
+  ``r_ex = vel_coef·vx + alive_coef`` per step.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..errors import ImapError
+
+
+@dataclass(frozen=True)
+class Task:
+    name: str
+    env_id: str
+    obs_dim: int
+    act_dim: int
+    eps: float
+    #: surrogate reward ``r_ex = vel_coef * vx + alive_coef`` (per step)
+    vel_coef: float
+    alive_coef: float
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    max_episode_steps: int = 1000
+
+    def make_env(self, render_mode: str | None = None) -> gym.Env:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # v4 deprecation notice: v4 is chosen on purpose (see module doc)
+            env = gym.make(self.env_id, render_mode=render_mode, max_episode_steps=self.max_episode_steps,
+                           **self.env_kwargs)
+        assert env.observation_space.shape == (self.obs_dim,), env.observation_space.shape
+        return env
+
+    @staticmethod
+    def forward_velocity(info: dict[str, Any]) -> float:
+        """Forward velocity of the agent's root along x, as reported by the MuJoCo env."""
+        return float(info["x_velocity"])
+
+    def surrogate_reward(self, vx: np.ndarray | float) -> np.ndarray:
+        return self.vel_coef * np.asarray(vx, dtype=np.float64) + self.alive_coef
+
+
+TASKS: dict[str, Task] = {t.name: t for t in [
+    Task("hopper", "Hopper-v4", 11, 3, eps=0.075, vel_coef=-0.1, alive_coef=-1.0),
+    Task("walker2d", "Walker2d-v4", 17, 6, eps=0.05, vel_coef=-0.1, alive_coef=-1.0),
+    Task("halfcheetah", "HalfCheetah-v4", 17, 6, eps=0.15, vel_coef=-1.0, alive_coef=0.0),
+    Task("ant", "Ant-v4", 111, 8, eps=0.15, vel_coef=-1.0, alive_coef=0.0, env_kwargs={"use_contact_forces": True}),
+]}
+
+
+def get_task(name: str) -> Task:
+    key = name.lower().replace("-", "").replace("_", "")
+    key = {"walker": "walker2d", "cheetah": "halfcheetah"}.get(key, key)
+    if key not in TASKS:
+        raise ImapError(f"unknown task '{name}'; choose from {', '.join(TASKS)}")
+    return TASKS[key]

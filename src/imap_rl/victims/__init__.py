@@ -1,0 +1,122 @@
+"""Victims: the :class:`Victim` protocol and loaders, selected by a spec string.
+
+==========================  ===============================================================
+spec                        loader
+==========================  ===============================================================
+``builtin:hopper``          the small Hopper victim shipped with imap-rl (no zoo needed)
+``zoo:PPO/hopper``          a public zoo victim (sha256-verified, restricted unpickling)
+``atla:FILE.model``         an ATLA-format checkpoint (PPO/ATLA/SA-PPO/RADIAL/WocaR, MLP/LSTM)
+``gym_compete:FILE.pkl``    a gym_compete agent-zoo parameter file (MLP or LSTM layout)
+``sb3:MODEL.zip[+VN.pkl]``  a Stable-Baselines3 PPO/A2C model, optionally with VecNormalize
+``native:FILE.npz``         imap-rl's pickle-free MLP victim format
+``torchscript:FILE.pt``     a TorchScript module mapping observations to actions
+``onnx:FILE.onnx``          an ONNX model mapping observations to actions
+``py:MODULE:ATTR``          a Python callable ``f(obs_batch) -> actions`` or a Victim
+==========================  ===============================================================
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+from ..errors import ImapError
+from ..tasks import Task
+from .base import MlpVictim, ObsNormalizer, Victim
+from .scripted import CallableVictim
+
+__all__ = ["CallableVictim", "MlpVictim", "ObsNormalizer", "Victim", "load_victim"]
+
+SCHEMES = ("builtin", "zoo", "atla", "gym_compete", "sb3", "native", "torchscript", "onnx", "py")
+
+
+def _load_zoo(name: str, zoo_dir: Path | None) -> Victim:
+    from ..zoo import find_entry, read_verified, resolve_alias
+    from .atla import load_checkpoint, victim_from_checkpoint
+    from .gym_compete import unpickle_parameters, victim_from_parameters
+
+    entry = find_entry(resolve_alias(name))
+    data, path = read_verified(entry, zoo_dir)  # sha256 checked before deserialisation
+    desc = f"zoo:{entry.path} (sha256 {entry.sha256[:12]})"
+    if entry.path.startswith("multicomp/"):
+        return victim_from_parameters(unpickle_parameters(data), description=desc)
+    return victim_from_checkpoint(load_checkpoint(data), desc)
+
+
+def _read(path: str) -> bytes:
+    p = Path(path)
+    if not p.is_file():
+        raise ImapError(f"victim file not found: {p}")
+    return p.read_bytes()
+
+
+def load_victim(spec: str, task: Task | None = None, *, zoo_dir: Path | None = None) -> Victim:
+    """Resolve a victim spec (see module doc) and check it fits ``task``."""
+    scheme, sep, rest = spec.partition(":")
+    if not sep:
+        raise ImapError(f"victim spec '{spec}' needs a scheme, e.g. zoo:PPO/hopper or builtin:hopper "
+                        f"(schemes: {', '.join(SCHEMES)})")
+    if scheme not in SCHEMES:
+        raise ImapError(f"unknown victim scheme '{scheme}'; choose from {', '.join(SCHEMES)}")
+    victim: Victim
+    if scheme == "builtin":
+        from .native import builtin_path, load_native_mlp
+
+        name = rest or (task.name if task else "hopper")
+        path = builtin_path(name)
+        if not path.is_file():
+            raise ImapError(f"no built-in victim for '{name}'; built-in victims: hopper")
+        victim = load_native_mlp(path)
+        victim.description = f"builtin:{name}"
+    elif scheme == "zoo":
+        victim = _load_zoo(rest, zoo_dir)
+    elif scheme == "atla":
+        from .atla import load_checkpoint, victim_from_checkpoint
+
+        victim = victim_from_checkpoint(load_checkpoint(_read(rest)), f"atla:{rest}")
+    elif scheme == "gym_compete":
+        from .gym_compete import unpickle_parameters, victim_from_parameters
+
+        victim = victim_from_parameters(unpickle_parameters(_read(rest)), description=f"gym_compete:{rest}")
+    elif scheme == "sb3":
+        from .sb3 import load_sb3
+
+        model, _, vecnorm = rest.partition("+")
+        victim = load_sb3(Path(model), Path(vecnorm) if vecnorm else None)
+    elif scheme == "native":
+        from .native import load_native_mlp
+
+        victim = load_native_mlp(Path(rest))
+    elif scheme in ("torchscript", "onnx", "py"):
+        if task is None:
+            raise ImapError(f"a {scheme} victim needs a task to know its observation and action sizes")
+        if scheme == "torchscript":
+            from .scripted import load_torchscript
+
+            victim = load_torchscript(Path(rest), task.obs_dim, task.act_dim)
+        elif scheme == "onnx":
+            from .scripted import load_onnx
+
+            victim = load_onnx(Path(rest), task.obs_dim, task.act_dim)
+        else:
+            victim = _load_python(rest, task)
+    if task is not None and victim.obs_dim != task.obs_dim:
+        raise ImapError(f"victim {spec} expects {victim.obs_dim}-dim observations, but task {task.name} "
+                        f"gives {task.obs_dim}")
+    if task is not None and victim.act_dim != task.act_dim:
+        raise ImapError(f"victim {spec} outputs {victim.act_dim}-dim actions, but task {task.name} takes {task.act_dim}")
+    return victim
+
+
+def _load_python(target: str, task: Task) -> Victim:
+    module_name, _, attr = target.partition(":")
+    if not attr:
+        raise ImapError(f"py victim '{target}' must be MODULE:ATTR")
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ImapError(f"cannot import victim {target}: {exc}") from exc
+    if isinstance(obj, Victim):
+        return obj
+    if not callable(obj):
+        raise ImapError(f"py victim {target} is neither a Victim nor callable")
+    return CallableVictim(obj, task.obs_dim, task.act_dim, description=f"py:{target}")

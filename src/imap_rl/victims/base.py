@@ -1,0 +1,128 @@
+"""The victim protocol: a frozen, batched policy that the adversary attacks as a black box.
+
+Every loader (ATLA checkpoints, gym_compete parameter files, SB3 models, TorchScript,
+ONNX, Python callables) returns an object with this small interface, so the threat
+models and the evaluation never care where a victim came from.
+
+Observations flow ``raw obs -> normalize() -> (threat perturbs here) -> act()``: the
+ε-ball of the observation threat lives in the victim's *normalised* space, which is how
+the public zoo and the paper define it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class Victim(Protocol):
+    """A frozen policy acting on a batch of ``n`` environments at once."""
+
+    obs_dim: int
+    act_dim: int
+    #: Bound applied to normalised (and perturbed) observations: ``clip(x, -obs_clip, obs_clip)``.
+    obs_clip: float
+    #: Human-readable description (loader, file, sha256) for run metadata.
+    description: str
+
+    def reset(self, done: np.ndarray) -> None:
+        """Start new episodes where ``done`` (bool, shape ``(n,)``) is set: zero recurrent state."""
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        """Map raw observations ``(n, obs_dim)`` into the victim's input space (float32)."""
+
+    def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Actions ``(n, act_dim)`` for *normalised* observations ``nobs``; advances recurrent state."""
+
+
+@dataclass
+class ObsNormalizer:
+    """``clip((obs - mean) / scale, -clip, clip)`` — ZFilter (ATLA), VecNormalize (SB3) and friends."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+    clip: float = 10.0
+
+    def __post_init__(self) -> None:
+        self.mean = np.asarray(self.mean, dtype=np.float64)
+        self.scale = np.asarray(self.scale, dtype=np.float64)
+        if self.mean.shape != self.scale.shape or self.mean.ndim != 1:
+            raise ValueError(f"normaliser mean {self.mean.shape} and scale {self.scale.shape} must be equal 1-d shapes")
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = (np.asarray(obs, dtype=np.float64) - self.mean) / self.scale
+        return np.clip(x, -self.clip, self.clip).astype(np.float32)
+
+    @classmethod
+    def identity(cls, dim: int, clip: float = np.inf) -> "ObsNormalizer":
+        return cls(np.zeros(dim), np.ones(dim), clip)
+
+
+_ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+
+
+@dataclass
+class MlpVictim:
+    """A Gaussian MLP policy evaluated in numpy float32 (fastest for 64x64 nets on CPU).
+
+    ``weights[i]`` has shape ``(out, in)``; the hidden layers use ``activation`` and the
+    last layer is linear (the mean). ``action_low/high`` clip actions where the source
+    framework did (SB3 ``predict``); ATLA victims pass actions unclipped (MuJoCo clamps).
+    """
+
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    normalizer: ObsNormalizer
+    log_std: np.ndarray
+    activation: str = "tanh"
+    action_low: np.ndarray | None = None
+    action_high: np.ndarray | None = None
+    description: str = "mlp victim"
+    obs_dim: int = field(init=False)
+    act_dim: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.activation not in _ACTIVATIONS:
+            raise ValueError(f"unknown activation {self.activation!r}; choose from {sorted(_ACTIVATIONS)}")
+        self._wt = [np.ascontiguousarray(np.asarray(w, dtype=np.float32).T) for w in self.weights]
+        self._b = [np.asarray(b, dtype=np.float32) for b in self.biases]
+        for i in range(1, len(self._wt)):
+            if self._wt[i].shape[0] != self._wt[i - 1].shape[1]:
+                raise ValueError(f"layer {i} expects {self._wt[i].shape[0]} inputs, layer {i - 1} gives {self._wt[i - 1].shape[1]}")
+        self.obs_dim = self._wt[0].shape[0]
+        self.act_dim = self._wt[-1].shape[1]
+        if self.normalizer.mean.shape != (self.obs_dim,):
+            raise ValueError(f"normaliser has {self.normalizer.mean.shape[0]} dims, network expects {self.obs_dim}")
+        self._std = np.exp(np.asarray(self.log_std, dtype=np.float32)).reshape(self.act_dim)
+        self._act_fn = _ACTIVATIONS[self.activation]
+
+    @property
+    def obs_clip(self) -> float:
+        return self.normalizer.clip
+
+    def reset(self, done: np.ndarray) -> None:  # stateless
+        return None
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        return self.normalizer(obs)
+
+    def mean_action(self, nobs: np.ndarray) -> np.ndarray:
+        x = np.asarray(nobs, dtype=np.float32)
+        for w, b in zip(self._wt[:-1], self._b[:-1]):
+            x = self._act_fn(x @ w + b)
+        return x @ self._wt[-1] + self._b[-1]
+
+    def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
+        a = self.mean_action(nobs)
+        if not deterministic:
+            rng = rng if rng is not None else np.random.default_rng()
+            a = a + self._std * rng.standard_normal(a.shape).astype(np.float32)
+        if self.action_low is not None:
+            a = np.clip(a, self.action_low, self.action_high)
+        return a
+
+
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (np.tanh(0.5 * x) + 1.0)

@@ -1,0 +1,78 @@
+"""Loader for Stable-Baselines3 actor-critic models (PPO, A2C ``MlpPolicy``) and VecNormalize stats.
+
+``PPO.load`` would cloudpickle-load parts of the zip; we never do. The weights come from
+``policy.pth`` through ``torch.load(weights_only=True)``; the architecture from the
+state-dict keys and the readable ``activation_fn`` entry of the ``data`` JSON; the
+action bounds and the VecNormalize statistics through the restricted unpickler.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ImapError
+from .base import MlpVictim, ObsNormalizer
+from .safe_pickle import Inert, restricted_loads
+
+_SB3_INERT = ("gymnasium.spaces", "gym.spaces", "stable_baselines3.common.vec_env.vec_normalize",
+              "stable_baselines3.common.running_mean_std")
+_ACTIVATIONS = {"Tanh": "tanh", "ReLU": "relu"}
+
+
+def _unpickle_b64(s: str) -> Any:
+    return restricted_loads(base64.b64decode(s), inert_prefixes=_SB3_INERT)
+
+
+def load_vecnormalize(path: Path) -> ObsNormalizer:
+    path = Path(path)
+    if not path.is_file():
+        raise ImapError(f"VecNormalize file not found: {path}")
+    vn = restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+    try:
+        rms = vn.get("obs_rms")
+        mean, var = np.asarray(rms.get("mean"), np.float64), np.asarray(rms.get("var"), np.float64)
+        eps, clip = float(vn.get("epsilon")), float(vn.get("clip_obs"))
+        norm_obs = bool(vn.get("norm_obs"))
+    except (KeyError, AttributeError) as exc:
+        raise ImapError(f"{path} is not a VecNormalize file: {exc}") from exc
+    if not norm_obs:
+        return ObsNormalizer.identity(mean.shape[0])
+    return ObsNormalizer(mean, np.sqrt(var + eps), clip)
+
+
+def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ImapError(f"SB3 model not found: {path}")
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+            state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, RuntimeError) as exc:
+        raise ImapError(f"{path} is not a Stable-Baselines3 model zip: {exc}") from exc
+    if "action_net.weight" not in state or "mlp_extractor.policy_net.0.weight" not in state:
+        raise ImapError(f"{path}: only actor-critic MlpPolicy models (PPO, A2C) are supported; "
+                        f"found parameters {sorted(state)[:6]}")
+    act_name = str(data.get("policy_kwargs", {}).get("activation_fn", "Tanh")).rstrip("'>").rsplit(".", 1)[-1]
+    if act_name not in _ACTIVATIONS:
+        raise ImapError(f"{path}: unsupported activation {act_name}; supported: {', '.join(_ACTIVATIONS)}")
+    idx = sorted({int(k.split(".")[2]) for k in state if k.startswith("mlp_extractor.policy_net.")})
+    weights = [state[f"mlp_extractor.policy_net.{i}.weight"].numpy() for i in idx] + [state["action_net.weight"].numpy()]
+    biases = [state[f"mlp_extractor.policy_net.{i}.bias"].numpy() for i in idx] + [state["action_net.bias"].numpy()]
+    space = _unpickle_b64(data["action_space"][":serialized:"])
+    low = high = None
+    if isinstance(space, Inert):
+        low, high = np.asarray(space.get("low"), np.float32), np.asarray(space.get("high"), np.float32)
+    obs_dim = weights[0].shape[1]
+    normalizer = load_vecnormalize(vecnormalize) if vecnormalize else ObsNormalizer.identity(obs_dim)
+    desc = f"sb3:{path}" + (f"+{vecnormalize}" if vecnormalize else "")
+    return MlpVictim(weights, biases, normalizer, state["log_std"].numpy(), activation=_ACTIVATIONS[act_name],
+                     action_low=low, action_high=high, description=desc)
