@@ -2,7 +2,9 @@
 
 Episode ``i`` starts from ``env.reset(seed=seed + i)`` whatever the number of parallel
 environments, and the random attack of episode ``i`` draws from its own generator, so
-the per-episode results do not depend on ``envs``.
+an episode's initial state and noise stream do not depend on ``envs``. (Batched float32
+inference of a different batch size can still differ in the last bit, which chaotic
+locomotion can amplify; same config ⇒ same numbers.)
 """
 from __future__ import annotations
 

@@ -7,7 +7,6 @@ state dict) and ``envs`` (pickled ``policy_gradients.custom_env.Env`` objects wh
 from __future__ import annotations
 
 import io
-import pickle
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,12 +14,10 @@ import numpy as np
 
 from ..errors import ImapError
 from .base import MlpVictim, ObsNormalizer, sigmoid
-from .safe_pickle import Inert, pickle_module
+from .safe_pickle import RNG_MODULES, ForbiddenGlobal, Inert, pickle_module
 
 #: Dead modules whose classes the checkpoints pickle; they load as inert records.
-INERT_PREFIXES = ("policy_gradients", "gym", "mujoco_py")
-INERT_NAMES = ("numpy.random._pickle.__randomstate_ctor", "numpy.random._pickle.__bit_generator_ctor",
-               "numpy.random._pickle.__generator_ctor")
+INERT_PREFIXES = ("policy_gradients", "gym", "mujoco_py", RNG_MODULES)
 
 
 def load_checkpoint(data: bytes) -> dict[str, Any]:
@@ -29,8 +26,8 @@ def load_checkpoint(data: bytes) -> dict[str, Any]:
 
     try:
         ckpt = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False,
-                          pickle_module=pickle_module(inert_prefixes=INERT_PREFIXES, inert_names=INERT_NAMES))
-    except pickle.UnpicklingError as exc:
+                          pickle_module=pickle_module(inert_prefixes=INERT_PREFIXES))
+    except ForbiddenGlobal as exc:
         raise ImapError(f"refused to load ATLA checkpoint: {exc}") from exc
     except ImapError:
         raise

@@ -82,6 +82,14 @@ SAFE_FUNCTIONS: dict[tuple[str, str], Any] = {
 }
 
 
+#: numpy random generators pickled inside gym spaces and envs: recorded as inert, never rebuilt.
+RNG_MODULES = "numpy.random"
+
+
+class ForbiddenGlobal(pickle.UnpicklingError):
+    """A pickle named a global that is not on the allow list."""
+
+
 class RestrictedUnpickler(pickle.Unpickler):
     """Unpickler with an allow list; ``inert_prefixes`` name modules mapped to :class:`Inert`."""
 
@@ -98,7 +106,7 @@ class RestrictedUnpickler(pickle.Unpickler):
             return self._allowed[(module, name)]
         if qualname in self._names or any(module == p or module.startswith(p + ".") for p in self._prefixes):
             return inert(qualname)
-        raise pickle.UnpicklingError(f"forbidden global '{qualname}' in pickle (not on imap-rl's allow list)")
+        raise ForbiddenGlobal(f"forbidden global '{qualname}' in pickle (not on imap-rl's allow list)")
 
 
 def pickle_module(**options: Any) -> Any:
@@ -122,7 +130,7 @@ def pickle_module(**options: Any) -> Any:
 def restricted_loads(data: bytes, **options: Any) -> Any:
     try:
         return RestrictedUnpickler(io.BytesIO(data), **options).load()
-    except pickle.UnpicklingError as exc:
+    except ForbiddenGlobal as exc:
         raise ImapError(f"refused to unpickle: {exc}") from exc
     except Exception as exc:  # truncated or corrupt pickles raise many types
         raise ImapError(f"cannot unpickle ({type(exc).__name__}: {exc})") from exc

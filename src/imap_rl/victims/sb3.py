@@ -18,10 +18,10 @@ import numpy as np
 
 from ..errors import ImapError
 from .base import MlpVictim, ObsNormalizer
-from .safe_pickle import Inert, restricted_loads
+from .safe_pickle import RNG_MODULES, Inert, restricted_loads
 
 _SB3_INERT = ("gymnasium.spaces", "gym.spaces", "stable_baselines3.common.vec_env.vec_normalize",
-              "stable_baselines3.common.running_mean_std")
+              "stable_baselines3.common.running_mean_std", RNG_MODULES)
 _ACTIVATIONS = {"Tanh": "tanh", "ReLU": "relu"}
 
 
