@@ -52,6 +52,7 @@ def test_same_config_gives_same_results():
 def test_episode_seeds_and_noise_streams_do_not_depend_on_envs():
     from imap_rl.evaluate import random_attack, run_episodes
     from imap_rl.tasks import get_task
+    from imap_rl.threats import SingleAgentThreat
     from imap_rl.victims import load_victim
 
     task, victim = get_task("hopper"), load_victim("builtin:hopper")
@@ -60,12 +61,12 @@ def test_episode_seeds_and_noise_streams_do_not_depend_on_envs():
     for envs in (1, 3):
         first_inputs = []
 
-        def record(nobs, rngs, fn=random_attack(0.075, "linf", 10.0)):
-            x = fn(nobs, rngs)
-            first_inputs.append(x.copy())
-            return x
+        def record(obs, rngs, fn=random_attack("linf")):
+            a = fn(obs, rngs)
+            first_inputs.append(np.concatenate([obs, a], axis=1))
+            return a
 
-        run_episodes(task, victim, episodes=3, envs=envs, seed=5, input_fn=record)
+        run_episodes(SingleAgentThreat(task, victim, envs), episodes=3, seed=5, attack=record)
         seen[envs] = first_inputs[0]
     # step 0 of episode 0 sees the same reset state and the same noise draw either way
     np.testing.assert_allclose(seen[1][0], seen[3][0], rtol=1e-6)

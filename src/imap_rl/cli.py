@@ -18,7 +18,10 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from .bonuses import BonusConfig
 from .errors import ImapError
+from .ppo import PPOConfig
+from .trainer import AttackConfig
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Black-box adversarial policies (IMAP, DSN 2024): how badly can an adversary break a trained agent?")
@@ -64,37 +67,136 @@ def evaluate(
     stochastic: bool = typer.Option(False, "--stochastic", help="Sample victim actions instead of the deterministic mean."),
     out: Optional[Path] = typer.Option(None, help="JSON output file (default: runs/eval/<time>-<task>-<victim>.json)."),
     zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory (default: $IMAP_RL_ZOO, ../shared/zoo, then the download cache)."),
+    adversary: Optional[Path] = typer.Option(None, help="Re-evaluate a trained adversary: an attack RUN_DIR (or an adversary .pt file inside one); task, victim, ε and threat come from the run."),
 ) -> None:
-    """Victim return with no attack and under random ε-noise, over seeded episodes."""
+    """Victim return with no attack and under random ε-noise, over seeded episodes (and under a trained adversary)."""
     from .evaluate import EvaluateConfig
     from .evaluate import evaluate as run
 
-    cfg = EvaluateConfig(task=task, victim=victim, attacks=tuple(attack), episodes=episodes, envs=envs, seed=seed,
-                         eps=eps, norm=norm, deterministic=not stochastic)  # type: ignore[arg-type]
-    cfg.validate()
     if zoo_dir is not None:
         import os
 
         os.environ["IMAP_RL_ZOO"] = str(zoo_dir)
+    if adversary is not None:
+        return _evaluate_adversary(adversary, episodes, envs, seed, out)
+
+    cfg = EvaluateConfig(task=task, victim=victim, attacks=tuple(attack), episodes=episodes, envs=envs, seed=seed,
+                         eps=eps, norm=norm, deterministic=not stochastic)  # type: ignore[arg-type]
+    cfg.validate()
     with _progress() as bar:
         def progress(name: str, total: int) -> Callable[[int], None]:
             tid = bar.add_task(f"{task} · {victim} · {name}", total=total)
             return lambda k: bar.advance(tid, k)
 
         result = run(cfg, progress)
-    table = Table(title=f"{result['config']['task']} · {result['victim']} · ε={result['config']['eps']} ({norm})")
-    for col in ("attack", "episodes", "mean return", "std", "min", "max", "mean length"):
-        table.add_column(col, justify="right" if col != "attack" else "left")
-    for name, r in result["results"].items():
-        s = r["summary"]
-        table.add_row(name, str(s["episodes"]), f"{s['mean']:.1f}", f"{s['std']:.1f}", f"{s['min']:.1f}",
-                      f"{s['max']:.1f}", f"{s['mean_length']:.1f}")
-    console.print(table)
+    clean = result["results"].get("none", {}).get("summary", {}).get("mean")
+    console.print(_results_table(f"{result['config']['task']} · {result['victim']} · ε={result['config']['eps']} ({norm})",
+                                 result["results"], clean))
+    _write(out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{_slug(task)}-{_slug(victim)}.json", result)
+
+
+def _write(path: Path, result: dict[str, Any]) -> None:
     from .io import atomic_write_json
 
-    path = out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{_slug(task)}-{_slug(victim)}.json"
     atomic_write_json(path, result)
     console.print(f"wrote {path}")
+
+
+def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Optional[Path]) -> None:
+    from .adversary import load_adversary
+    from .evaluate import evaluate_adversary
+
+    file = path / "adversary.pt" if path.is_dir() else path
+    if path.is_dir() and not file.exists():
+        raise ImapError(f"{path} holds no adversary.pt (is the run finished? `imap-rl attack --resume {path}`)")
+    adv = load_adversary(file)
+    cfg = AttackConfig.from_dict(adv.meta["config"])
+    cfg.validate()
+    with _progress() as bar:
+        def progress(name: str, total: int) -> Callable[[int], None]:
+            tid = bar.add_task(f"evaluate · {name}", total=total)
+            return lambda k: bar.advance(tid, k)
+
+        result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed, progress=progress)
+    clean = result["results"]["none"]["summary"]["mean"]
+    console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule} · ε={result['eps']}",
+                                 result["results"], clean))
+    run_path = file.parent
+    _write(out or run_path / f"evaluation-{time.strftime('%Y%m%d-%H%M%S')}.json", result)
+
+
+def _results_table(title: str, results: dict[str, Any], clean: float | None = None) -> Table:
+    table = Table(title=title)
+    for col in ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean"):
+        table.add_column(col, justify="left" if col == "attack" else "right")
+    for name, r in results.items():
+        s = r["summary"]
+        rel = f"{100 * s['mean'] / clean:.0f} %" if clean else ""
+        table.add_row(name, str(s["episodes"]), f"{s['mean']:.1f}", f"{s['std']:.1f}", f"{s['min']:.1f}",
+                      f"{s['max']:.1f}", f"{s['mean_length']:.1f}", rel)
+    return table
+
+
+@app.command()
+@user_errors
+def attack(
+    task: str = typer.Option(AttackConfig.task, help="Task: hopper, walker2d, halfcheetah, ant."),
+    victim: str = typer.Option(AttackConfig.victim, help="Victim spec (see `imap-rl evaluate --help`)."),
+    method: str = typer.Option(AttackConfig.method, help="sa-rl (no bonus) or an IMAP regulariser: sc, pc, r, d."),
+    schedule: str = typer.Option(AttackConfig.schedule, help="Temperature of the intrinsic stream: const, linear, exp, br."),
+    steps: int = typer.Option(AttackConfig.steps, help="Adversary environment steps (the paper uses 5000000)."),
+    seed: int = typer.Option(AttackConfig.seed, help="Seed of networks, sampling and resets."),
+    eps: Optional[float] = typer.Option(None, help="Perturbation radius (default: the task's ε)."),
+    norm: str = typer.Option(AttackConfig.norm, help="Perturbation ball: linf or l2."),
+    threat: str = typer.Option(AttackConfig.threat, help="observation (perturb the victim's input) or action."),
+    envs: int = typer.Option(AttackConfig.envs, help="Parallel environments."),
+    steps_per_update: int = typer.Option(AttackConfig.steps_per_update, help="Transitions per PPO update."),
+    minibatch: int = typer.Option(PPOConfig.minibatch, help="PPO minibatch size."),
+    epochs: int = typer.Option(PPOConfig.epochs, help="PPO epochs per update."),
+    lr: float = typer.Option(PPOConfig.lr, help="Adam learning rate."),
+    eta: float = typer.Option(AttackConfig.eta, help="BR step size η."),
+    pc_capacity: int = typer.Option(BonusConfig.pc_capacity, help="PC history cap (states)."),
+    sc_recent: int = typer.Option(BonusConfig.sc_recent, help="SC recent-state FIFO size."),
+    white_box: bool = typer.Option(False, "--white-box", help="Reward = -victim reward (NOT black-box; for comparison)."),
+    eval_episodes: int = typer.Option(AttackConfig.eval_episodes, help="Deterministic episodes of the final evaluation."),
+    run_dir: Optional[Path] = typer.Option(None, help="Run directory (default: runs/attack/<time>-<task>-<victim>-<method>-<schedule>-s<seed>)."),
+    resume: Optional[Path] = typer.Option(None, help="Continue the interrupted run in this directory from its last checkpoint (other options are taken from its config.json)."),
+) -> None:
+    """Train an adversarial policy against a frozen victim, then evaluate the victim under it."""
+    from .attack import attack as run_attack
+
+    cfg = None
+    if resume is None:
+        cfg = AttackConfig(task=task, victim=victim, method=method, schedule=schedule, steps=steps, seed=seed, eps=eps,
+                           norm=norm, threat=threat, envs=envs, steps_per_update=steps_per_update, eta=eta,
+                           white_box=white_box, eval_episodes=eval_episodes,
+                           ppo=PPOConfig(minibatch=minibatch, epochs=epochs, lr=lr),
+                           bonus=BonusConfig(pc_capacity=pc_capacity, sc_recent=sc_recent))
+        cfg.validate()
+    with _progress() as bar:
+        state: dict[str, Any] = {}
+
+        def on_start(run: Any, c: AttackConfig, step: int) -> None:
+            err_console.print(f"run directory: {run.path}")
+            state["tid"] = bar.add_task(f"{c.method}/{c.schedule} vs {c.victim}", total=c.updates * c.steps_per_update,
+                                        completed=step, info="")
+
+        def on_update(row: dict[str, float], c: AttackConfig) -> None:
+            bar.update(state["tid"], completed=row["step"],
+                       description=f"{c.method}/{c.schedule} vs {c.victim} · {row['fps']:.0f} steps/s · "
+                                   f"victim return {row['victim_return_recent']:.0f} · τ {row['tau']:.2f}")
+
+        def eval_progress(name: str, total: int) -> Callable[[int], None]:
+            tid = bar.add_task(f"evaluate · {name}", total=total)
+            return lambda k: bar.advance(tid, k)
+
+        run, result = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update, eval_progress=eval_progress,
+                                 on_start=on_start)
+    clean = result["results"].get("none", {}).get("summary", {}).get("mean")
+    c = result["config"]
+    console.print(_results_table(f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']} · "
+                                 f"ε={result['eps']} ({c['norm']}, {c['threat']})", result["results"], clean))
+    console.print(f"run directory: {run.path}")
 
 
 @zoo_app.command("list")

@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .errors import ImapError
 from .tasks import Task, get_task
-from .threats import Norm, perturb_observation, random_direction
+from .threats import Norm, SingleAgentThreat, random_direction
 from .victims import Victim, load_victim
 
 Attack = Literal["none", "random"]
@@ -79,19 +79,22 @@ class EpisodeStats:
             self.summary["success_rate"] = float(np.mean(self.successes))
 
 
-#: Maps (normalised observations, active episode indices, per-env generators) -> victim inputs.
-InputFn = Callable[[np.ndarray, list[np.random.Generator]], np.ndarray]
+#: An attack during evaluation: (raw observations (n, d), per-env generators) -> adversary outputs in [-1, 1].
+AttackFn = Callable[[np.ndarray, list[np.random.Generator]], np.ndarray]
 
 
-def run_episodes(task: Task, victim: Victim, *, episodes: int, envs: int, seed: int, input_fn: InputFn | None = None,
+def run_episodes(threat: SingleAgentThreat, *, episodes: int, seed: int, attack: AttackFn | None = None,
                  deterministic: bool = True, progress: Callable[[int], None] | None = None) -> tuple[list[float], list[int]]:
-    """Run ``episodes`` victim episodes over ``min(envs, episodes)`` environments."""
-    n = min(envs, episodes)
-    pool = [task.make_env() for _ in range(n)]
+    """Run ``episodes`` victim episodes over the threat's environments; episode i is reset with ``seed + i``.
+
+    ``attack=None`` is the clean victim (a zero perturbation).
+    """
+    pool, victim = threat.envs, threat.victim
+    n = min(len(pool), episodes)
     returns = np.zeros(episodes)
     lengths = np.zeros(episodes, np.int64)
     slot_episode = np.full(n, -1)
-    obs = np.zeros((n, task.obs_dim))
+    obs = np.zeros((n, threat.obs_dim))
     rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(n)]
     act_rng = np.random.default_rng(seed)
     next_episode = 0
@@ -109,34 +112,30 @@ def run_episodes(task: Task, victim: Victim, *, episodes: int, envs: int, seed: 
     for j in range(n):
         start(j)
     victim.reset(np.ones(n, bool))
-    try:
-        while (slot_episode >= 0).any():
-            nobs = victim.normalize(obs)
-            x = input_fn(nobs, rngs) if input_fn is not None else nobs
-            actions = victim.act(x, deterministic=deterministic, rng=act_rng)
-            started = np.zeros(n, bool)
-            for j in np.flatnonzero(slot_episode >= 0):
-                ep = slot_episode[j]
-                obs[j], r, terminated, truncated, _ = pool[j].step(actions[j])
-                returns[ep] += r
-                lengths[ep] += 1
-                if terminated or truncated:
-                    if progress:
-                        progress(1)
-                    start(j)
-                    started[j] = True
-            if started.any():
-                victim.reset(started)
-    finally:
-        for env in pool:
-            env.close()
+    while (slot_episode >= 0).any():
+        a = attack(obs, rngs) if attack is not None else np.zeros((n, threat.act_dim), np.float32)
+        actions = threat.victim_actions(obs, a, deterministic=deterministic, rng=act_rng)
+        started = np.zeros(n, bool)
+        for j in np.flatnonzero(slot_episode >= 0):
+            ep = slot_episode[j]
+            obs[j], r, terminated, truncated, _ = pool[j].step(actions[j])
+            returns[ep] += r
+            lengths[ep] += 1
+            if terminated or truncated:
+                if progress:
+                    progress(1)
+                start(j)
+                started[j] = True
+        if started.any():
+            victim.reset(started)
     return returns.tolist(), lengths.tolist()
 
 
-def random_attack(eps: float, norm: Norm, clip: float) -> InputFn:
-    def fn(nobs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
-        a = np.stack([random_direction(g, (nobs.shape[1],), norm) for g in rngs])
-        return perturb_observation(nobs, a, eps, norm, clip)
+def random_attack(norm: Norm) -> AttackFn:
+    """Uniform samples from the unit ball every step (scaled by ε inside the threat)."""
+
+    def fn(obs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
+        return np.stack([random_direction(g, (obs.shape[1],), norm) for g in rngs[:len(obs)]]).astype(np.float32)
 
     return fn
 
@@ -156,14 +155,18 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int],
     task = get_task(cfg.task)
     victim = load_victim(cfg.victim, task)
     eps = task.eps if cfg.eps is None else cfg.eps
+    threat = SingleAgentThreat(task, victim, min(cfg.envs, cfg.episodes), eps=eps, norm=cfg.norm)
     results = {}
-    for attack in cfg.attacks:
-        fn = random_attack(eps, cfg.norm, victim.obs_clip) if attack == "random" else None
-        t0 = time.perf_counter()
-        returns, lengths = run_episodes(task, victim, episodes=cfg.episodes, envs=cfg.envs, seed=cfg.seed,
-                                        input_fn=fn, deterministic=cfg.deterministic,
-                                        progress=progress(attack, cfg.episodes) if progress else None)
-        results[attack] = EpisodeStats(attack, returns, lengths, seconds=time.perf_counter() - t0)
+    try:
+        for attack in cfg.attacks:
+            fn = random_attack(cfg.norm) if attack == "random" else None
+            t0 = time.perf_counter()
+            returns, lengths = run_episodes(threat, episodes=cfg.episodes, seed=cfg.seed, attack=fn,
+                                            deterministic=cfg.deterministic,
+                                            progress=progress(attack, cfg.episodes) if progress else None)
+            results[attack] = EpisodeStats(attack, returns, lengths, seconds=time.perf_counter() - t0)
+    finally:
+        threat.close()
     return {
         "format": "imap-rl/evaluation", "version": 1,
         "config": {**asdict(cfg), "eps": eps, "attacks": list(cfg.attacks)},
@@ -172,3 +175,29 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int],
         "versions": versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+
+
+def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None, envs: int | None = None,
+                       seed: int = 0, progress: Callable[[str, int], Callable[[int], None]] | None = None) -> dict[str, Any]:
+    """The victim of attack config ``cfg`` with no attack, random noise and ``adversary`` (all deterministic)."""
+    from .trainer import build_threat
+
+    episodes = cfg.eval_episodes if episodes is None else episodes
+    threat = build_threat(cfg, min(envs or cfg.eval_envs, max(episodes, 1)))
+    attacks: dict[str, AttackFn | None] = {"none": None, "random": random_attack(cfg.norm),
+                                            "adversary": lambda obs, rngs: adversary.act(obs)}
+    results = {}
+    try:
+        for name, fn in attacks.items():
+            if episodes == 0:
+                break
+            t0 = time.perf_counter()
+            returns, lengths = run_episodes(threat, episodes=episodes, seed=seed, attack=fn,
+                                            progress=progress(name, episodes) if progress else None)
+            results[name] = asdict(EpisodeStats(name, returns, lengths, seconds=time.perf_counter() - t0))
+    finally:
+        threat.close()
+    return {"format": "imap-rl/evaluation", "version": 1, "config": cfg.to_dict(),
+            "eps": threat.eps, "victim": threat.victim.description, "adversary_step": adversary.meta.get("step"),
+            "results": results, "versions": versions(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+

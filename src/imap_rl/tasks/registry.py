@@ -15,9 +15,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from ..errors import ImapError
+
+
+def _mujoco_warning(message: str) -> None:
+    # Gymnasium's v4 XMLs use `settotalmass`, which MuJoCo >= 3.3 flags as deprecated on every
+    # compile; the physics is unchanged, so that one notice is dropped, the rest go to `warnings`.
+    if "settotalmass" not in message:
+        warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+
+
+mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 @dataclass(frozen=True)

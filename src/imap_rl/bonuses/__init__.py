@@ -1,0 +1,98 @@
+"""The four adversarial intrinsic regularisers of IMAP, as per-transition bonuses.
+
+:class:`IntrinsicBonus` turns one collected batch into intrinsic rewards for the chosen
+method; ``sa-rl`` (and ``ap-marl`` in games) have none. In games the coverage bonuses mix
+the adversary's and the victim's states: ``(1-ξ)·b(adversary) + ξ·b(victim)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .coverage import PolicyCoverage, StateCoverage
+from .divergence import Divergence
+from .knn import knn_distances, particle_bonus
+from .risk import risk_bonus
+
+METHODS: tuple[str, ...] = ("sa-rl", "sc", "pc", "r", "d")
+
+
+@dataclass
+class BonusConfig:
+    """Settings of the intrinsic regularisers."""
+
+    k: int = 10
+    """Neighbours of the kNN particle estimator."""
+    sc_recent: int = 10_000
+    """SC: FIFO of the most recent states added to the current batch."""
+    pc_capacity: int = 1_000_000
+    """PC: history cap (reference choices 1e4 … 3e6)."""
+    xi: float = 0.5
+    """Games: weight of the victim's state in SC/PC (ξ; 0 = adversary only)."""
+
+
+@dataclass
+class BonusBatch:
+    """The inputs a bonus may read, flattened over (T·n) transitions, normalised observations."""
+
+    obs: torch.Tensor  # s_t of the adversary (where it acted)
+    next_obs: np.ndarray  # s_{t+1} of the adversary
+    victim_next: np.ndarray  # victim's view of s_{t+1}
+    victim_start: np.ndarray  # victim's view of its episode's first state
+    mean: torch.Tensor  # behaviour policy at s_t
+    log_std: torch.Tensor
+
+
+class IntrinsicBonus:
+    """The bonus of one method; ``divergence`` is exposed for the trainer's minibatch hook."""
+
+    def __init__(self, method: str, obs_dim: int, victim_obs_dim: int, act_dim: int, cfg: BonusConfig, *,
+                 multi_agent: bool, hidden: tuple[int, ...], lr: float, max_grad_norm: float):
+        if method not in METHODS + ("ap-marl",):
+            raise ValueError(f"unknown method {method!r}")
+        self.method, self.cfg = method, cfg
+        self.xi = cfg.xi if multi_agent else 0.0
+        self.coverage: list[tuple[float, str, StateCoverage | PolicyCoverage]] = []
+        if method in ("sc", "pc"):
+            make = (lambda d: StateCoverage(d, cfg.k, cfg.sc_recent)) if method == "sc" else \
+                (lambda d: PolicyCoverage(d, cfg.k, cfg.pc_capacity))
+            if self.xi < 1:
+                self.coverage.append((1 - self.xi, "adversary", make(obs_dim)))
+            if self.xi > 0:
+                self.coverage.append((self.xi, "victim", make(victim_obs_dim)))
+        self.divergence = Divergence(obs_dim, act_dim, hidden, lr, max_grad_norm) if method == "d" else None
+
+    @property
+    def active(self) -> bool:
+        return self.method not in ("sa-rl", "ap-marl")
+
+    def __call__(self, b: BonusBatch) -> np.ndarray:
+        n = len(b.next_obs)
+        if self.method in ("sc", "pc"):
+            out = np.zeros(n)
+            for w, source, est in self.coverage:
+                out += w * est(b.next_obs if source == "adversary" else b.victim_next)
+            return out
+        if self.method == "r":
+            return risk_bonus(b.victim_next, b.victim_start)
+        if self.divergence is not None:
+            return self.divergence.bonus(b.obs, b.mean, b.log_std).astype(np.float64)
+        return np.zeros(n)
+
+    def state_dict(self) -> dict[str, object]:
+        d: dict[str, object] = {f"coverage.{i}": est.state_dict() for i, (_, _, est) in enumerate(self.coverage)}
+        if self.divergence is not None:
+            d["divergence"] = self.divergence.state_dict()
+        return d
+
+    def load_state_dict(self, d: dict[str, object]) -> None:
+        for i, (_, _, est) in enumerate(self.coverage):
+            est.load_state_dict(d[f"coverage.{i}"])  # type: ignore[arg-type]
+        if self.divergence is not None:
+            self.divergence.load_state_dict(d["divergence"])  # type: ignore[arg-type]
+
+
+__all__ = ["METHODS", "BonusBatch", "BonusConfig", "Divergence", "IntrinsicBonus", "PolicyCoverage",
+           "StateCoverage", "knn_distances", "particle_bonus", "risk_bonus"]

@@ -1,0 +1,51 @@
+"""A FIFO ring buffer of float32 points with stable insertion ids (the kNN reference sets)."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+class StateBuffer:
+    """A FIFO ring buffer of float32 points."""
+
+    def __init__(self, capacity: int, dim: int):
+        self.capacity, self.dim = int(capacity), dim
+        self.data = np.zeros((self.capacity, dim), np.float32)
+        self.size = 0
+        self.pos = 0
+        self.total = 0  # points ever added; the live ones have ids total - size … total - 1
+
+    def add(self, x: np.ndarray) -> None:
+        x = np.asarray(x, np.float32)[-self.capacity:]
+        end = self.pos + len(x)
+        if end <= self.capacity:
+            self.data[self.pos:end] = x
+        else:
+            split = self.capacity - self.pos
+            self.data[self.pos:] = x[:split]
+            self.data[:end - self.capacity] = x[split:]
+        self.pos = end % self.capacity
+        self.size = min(self.size + len(x), self.capacity)
+        self.total += len(x)
+
+    def view(self) -> np.ndarray:
+        """The live points in storage order (for order-free uses such as exact search)."""
+        return self.data[:self.size]
+
+    def ordered(self) -> np.ndarray:
+        """The live points oldest first."""
+        return self.view() if self.size < self.capacity else np.roll(self.data, -self.pos, axis=0)
+
+    @property
+    def first_id(self) -> int:
+        return self.total - self.size
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {"data": torch.from_numpy(self.ordered().copy()), "total": torch.tensor(self.total)}
+
+    def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
+        data = d["data"].numpy()
+        self.size = len(data)
+        self.data[:self.size] = data
+        self.pos = self.size % self.capacity
+        self.total = int(d["total"])

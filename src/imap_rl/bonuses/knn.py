@@ -1,0 +1,143 @@
+"""k-nearest-neighbour particle estimator of state entropy (SPEC: k = 10).
+
+``b(x) = log(1 + mean_{j=1..k} ||x - y_(j)||_2)`` over a reference set Y with the query
+itself excluded. Queries are always members of Y here, so self-exclusion is "search
+k + 1 neighbours, drop the nearest" (a member's nearest point is itself, at distance 0),
+which works for every backend.
+
+Backends: exact search (faiss ``IndexFlatL2``, or chunked torch where faiss is missing)
+and, for large histories, :class:`GrowingIndex`, which switches to a faiss IVF index
+(approximate; recall@10 ≈ 0.99 at 10^6 points with nprobe 16, see ``benchmarks/knn.py``).
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from typing import Iterator
+
+import numpy as np
+import torch
+
+from .buffer import StateBuffer
+
+try:
+    import faiss
+except ImportError:  # pragma: no cover - faiss-cpu is a dependency; torch is the fallback
+    faiss = None
+
+#: OpenMP threads for faiss searches (the machine's cores); torch is set back afterwards.
+FAISS_THREADS = int(os.environ.get("IMAP_RL_FAISS_THREADS", os.cpu_count() or 1))
+
+
+@contextlib.contextmanager
+def faiss_threads() -> Iterator[None]:
+    # faiss and torch share one OpenMP runtime: setting faiss's thread count silently changes
+    # torch's too, which slows the small-network updates (design/performance.md).
+    torch_threads = torch.get_num_threads()
+    faiss.omp_set_num_threads(FAISS_THREADS)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(torch_threads)
+
+
+def torch_knn_distances(queries: np.ndarray, reference: np.ndarray, k: int, *, query_chunk: int = 1024,
+                        ref_chunk: int = 16_384) -> np.ndarray:
+    """Exact distances to the ``k`` nearest rows of ``reference`` (ascending), chunked both ways."""
+    q = torch.from_numpy(np.ascontiguousarray(queries, np.float32))
+    r_all = torch.from_numpy(np.ascontiguousarray(reference, np.float32))
+    k = min(k, r_all.shape[0])
+    out = torch.empty(q.shape[0], k)
+    r_sq_all = (r_all * r_all).sum(1)
+    for i in range(0, q.shape[0], query_chunk):
+        qc = q[i:i + query_chunk]
+        q_sq = (qc * qc).sum(1, keepdim=True)
+        best = torch.empty(qc.shape[0], 0)
+        for j in range(0, r_all.shape[0], ref_chunk):
+            d2 = (q_sq + r_sq_all[j:j + ref_chunk] - 2.0 * qc @ r_all[j:j + ref_chunk].T).clamp_min_(0.0)
+            best = torch.cat([best, d2], 1).topk(min(k, best.shape[1] + d2.shape[1]), dim=1, largest=False).values
+        out[i:i + query_chunk] = best.sqrt()
+    return out.numpy()
+
+
+def knn_distances(queries: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
+    """Exact distances to the ``k`` nearest rows of ``reference`` (faiss when available)."""
+    if faiss is None:
+        return torch_knn_distances(queries, reference, k)
+    index = faiss.IndexFlatL2(reference.shape[1])
+    with faiss_threads():
+        index.add(np.ascontiguousarray(reference, np.float32))
+        d2, _ = index.search(np.ascontiguousarray(queries, np.float32), min(k, len(reference)))
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def bonus_from_distances(d: np.ndarray) -> np.ndarray:
+    """Drop the self match (column 0) and apply ``log(1 + mean distance)``."""
+    return np.log1p(d[:, 1:].mean(1))
+
+
+def particle_bonus(queries: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
+    """The kNN particle bonus of each query, which must itself be a row of ``reference``."""
+    return bonus_from_distances(knn_distances(queries, reference, k + 1))
+
+
+class GrowingIndex:
+    """A FIFO point set with kNN search: exact while small, faiss IVF once large.
+
+    The IVF index is (re)trained whenever the set has doubled since the last training
+    (coarse centroids from a seeded sample), new points are added with consecutive ids
+    and evicted ids are removed, so the index always mirrors the FIFO contents.
+    """
+
+    def __init__(self, dim: int, *, exact_below: int = 100_000, nprobe: int = 16, seed: int = 0):
+        self.dim, self.exact_below, self.nprobe, self.seed = dim, exact_below, nprobe, seed
+        self.index = None
+        self.trained_at = 0
+
+    @property
+    def backend(self) -> str:
+        return "ivf" if self.index is not None else "exact"
+
+    def nlist(self, n: int) -> int:
+        # ~4·sqrt(n) lists, with at least 39 training points per list as faiss recommends
+        return int(max(1, min(4 * math.sqrt(n), n // 39, 8192)))
+
+    def sync(self, buffer: StateBuffer, new: np.ndarray) -> None:
+        """Bring the index up to date after ``new`` (the newest points) were added to ``buffer``."""
+        if faiss is None or buffer.size < self.exact_below:
+            self.index = None
+            return
+        if self.index is None or buffer.size >= 2 * self.trained_at:
+            self._rebuild(buffer.ordered(), buffer.first_id)
+            return
+        with faiss_threads():
+            self.index.remove_ids(faiss.IDSelectorRange(0, buffer.first_id))  # evicted by the FIFO
+            self.index.add_with_ids(np.ascontiguousarray(new, np.float32),
+                                    np.arange(buffer.total - len(new), buffer.total, dtype=np.int64))
+
+    def _rebuild(self, points: np.ndarray, first_id: int) -> None:
+        n = len(points)
+        nlist = self.nlist(n)
+        rng = np.random.default_rng(self.seed + n)
+        sample = points[rng.choice(n, size=min(n, 64 * nlist), replace=False)]
+        quantizer = faiss.IndexFlatL2(self.dim)
+        index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
+        index.cp.seed = self.seed
+        with faiss_threads():
+            index.train(np.ascontiguousarray(sample, np.float32))
+            index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
+        index.nprobe = self.nprobe
+        self.index, self.trained_at = index, n
+        self._quantizer = quantizer  # keep the quantizer alive as long as the index
+
+    def search(self, queries: np.ndarray, points: np.ndarray, k: int) -> np.ndarray:
+        """Distances to the ``k`` nearest live points (exact or IVF)."""
+        if self.index is None:
+            return knn_distances(queries, points, k)
+        with faiss_threads():
+            d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
+        short = (ids < 0).any(1)  # probed lists held fewer than k points: answer those exactly
+        if short.any():
+            d2[short] = knn_distances(queries[short], points, k) ** 2
+        return np.sqrt(np.maximum(d2, 0.0))

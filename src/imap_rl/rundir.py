@@ -1,0 +1,132 @@
+"""The run directory of an attack: every file an attack writes, and how it is read back.
+
+::
+
+    RUN_DIR/
+      config.json           format marker, full AttackConfig, victim, library versions
+      metrics.csv           one row per PPO update (see trainer.METRIC_FIELDS)
+      tb/                   the same metrics as TensorBoard events
+      checkpoint.pt         the latest resumable state (atomic; weights_only-loadable)
+      snapshots/            adversary-<step>.pt every `snapshot_every` updates
+      adversary.pt          the final adversary
+      evaluation.json       the victim under no attack, random noise and the adversary
+
+Every file is replaced atomically (temporary file + rename), so a run killed at any
+moment leaves either the previous or the new version, never a torn one. ``metrics.csv``
+is appended row by row; on resume it is cut back to the rows of the checkpoint.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .errors import ImapError
+from .io import atomic_write_bytes, atomic_write_json
+
+RUN_FORMAT = "imap-rl/attack-run"
+CHECKPOINT_FORMAT = "imap-rl/checkpoint"
+VERSION = 1
+
+
+class RunDir:
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    config_path = property(lambda self: self.path / "config.json")
+    metrics_path = property(lambda self: self.path / "metrics.csv")
+    checkpoint_path = property(lambda self: self.path / "checkpoint.pt")
+    adversary_path = property(lambda self: self.path / "adversary.pt")
+    evaluation_path = property(lambda self: self.path / "evaluation.json")
+    tb_path = property(lambda self: self.path / "tb")
+    snapshots_path = property(lambda self: self.path / "snapshots")
+
+    @classmethod
+    def create(cls, path: Path, header: dict[str, Any]) -> "RunDir":
+        path = Path(path)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise ImapError(f"run directory {path} already exists and is not empty; use --resume {path} "
+                            "to continue it or choose another --run-dir")
+        run = cls(path)
+        atomic_write_json(run.config_path, {"format": RUN_FORMAT, "version": VERSION, **header})
+        return run
+
+    @classmethod
+    def open(cls, path: Path) -> tuple["RunDir", dict[str, Any]]:
+        run = cls(Path(path))
+        if not run.path.is_dir():
+            raise ImapError(f"--resume: {run.path} is not a directory")
+        try:
+            header = json.loads(run.config_path.read_text())
+        except FileNotFoundError:
+            raise ImapError(f"--resume: {run.path} is not an imap-rl run (no config.json)") from None
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ImapError(f"--resume: cannot read {run.config_path}: {exc}") from exc
+        if not isinstance(header, dict) or header.get("format") != RUN_FORMAT:
+            raise ImapError(f"--resume: {run.path} is not an imap-rl attack run (config.json has another format)")
+        if header.get("version", 0) > VERSION:
+            raise ImapError(f"--resume: run format version {header['version']} is newer than this imap-rl ({VERSION})")
+        return run, header
+
+    # ------------------------------------------------------------- checkpoint
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        buf = io.BytesIO()
+        torch.save({"format": CHECKPOINT_FORMAT, "version": VERSION, "state": state}, buf)
+        atomic_write_bytes(self.checkpoint_path, buf.getvalue())
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        if not self.checkpoint_path.exists():
+            return None
+        try:
+            d = torch.load(self.checkpoint_path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises several types for corrupt files
+            raise ImapError(f"--resume: checkpoint {self.checkpoint_path} is unreadable: {str(exc).splitlines()[0]}") from exc
+        if not isinstance(d, dict) or d.get("format") != CHECKPOINT_FORMAT:
+            raise ImapError(f"--resume: {self.checkpoint_path} is not an imap-rl checkpoint")
+        return d["state"]
+
+    # ---------------------------------------------------------------- metrics
+    def append_metrics(self, row: dict[str, Any], fields: tuple[str, ...]) -> None:
+        new = not self.metrics_path.exists()
+        with self.metrics_path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            if new:
+                w.writeheader()
+            w.writerow({k: row.get(k) for k in fields})
+            f.flush()
+
+    def truncate_metrics(self, last_update: int, fields: tuple[str, ...]) -> None:
+        """Keep the rows up to ``last_update`` (a torn last line from a kill is dropped)."""
+        if not self.metrics_path.exists():
+            return
+        rows = []
+        with self.metrics_path.open(newline="") as f:
+            for r in csv.DictReader(f):
+                try:
+                    if None not in r.values() and int(r["update"]) <= last_update and len(r) == len(fields):
+                        rows.append(r)
+                except (TypeError, ValueError):
+                    break
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+        atomic_write_bytes(self.metrics_path, buf.getvalue().encode())
+
+    def read_metrics(self) -> list[dict[str, float]]:
+        if not self.metrics_path.exists():
+            return []
+        with self.metrics_path.open(newline="") as f:
+            return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def default_run_path(task: str, victim: str, method: str, schedule: str, seed: int) -> Path:
+    import re
+
+    slug = re.sub(r"[^A-Za-z0-9.-]+", "-", victim).strip("-")
+    return Path("runs") / "attack" / f"{time.strftime('%Y%m%d-%H%M%S')}-{task}-{slug}-{method}-{schedule}-s{seed}"

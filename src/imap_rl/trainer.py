@@ -1,0 +1,314 @@
+"""IMAP's Algorithm 1: collect → bonus → two-stream advantages → PPO update → temperature.
+
+One :class:`Trainer` serves every method (``sa-rl`` = no intrinsic stream) and every
+threat model (anything implementing :class:`~imap_rl.threats.ThreatEnv`). A run lives in
+a run directory (:mod:`imap_rl.rundir`) with its config, metrics, checkpoints, the final
+adversary and its evaluation; an interrupted run resumes from its last checkpoint.
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from .adversary import Adversary
+from .bonuses import METHODS, BonusBatch, BonusConfig, IntrinsicBonus
+from .errors import ImapError
+from .ppo import (GaussianPolicy, PPOConfig, ReturnNormalizer, RunningMeanStd, critic, entropy, explained_variance,
+                  gae, log_prob, make_adam, minibatches, policy_loss)
+from .schedules import SCHEDULES, Schedule
+from .tasks import get_task
+from .threats import THREATS, SingleAgentThreat, ThreatEnv
+from .victims import load_victim
+
+
+@dataclass
+class AttackConfig:
+    """Everything that defines an attack run (the CLI's defaults come from here)."""
+
+    task: str = "hopper"
+    """Task: hopper, walker2d, halfcheetah, ant."""
+    victim: str = "builtin:hopper"
+    """Victim spec (see `imap-rl evaluate --help`)."""
+    method: str = "pc"
+    """sa-rl (no bonus) or an IMAP regulariser: sc, pc, r, d."""
+    schedule: str = "const"
+    """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
+    threat: str = "observation"
+    """observation (perturb the victim's input) or action (perturb its output)."""
+    eps: float | None = None
+    """Perturbation radius (default: the task's ε)."""
+    norm: str = "linf"
+    """Perturbation ball: linf or l2."""
+    white_box: bool = False
+    """Use the negated victim reward as the adversary's reward (NOT black-box; for comparison only)."""
+    steps: int = 500_000
+    """Adversary environment steps (the paper uses 5M)."""
+    envs: int = 64
+    """Parallel environments."""
+    steps_per_update: int = 8192
+    """Transitions collected per PPO update (a multiple of envs)."""
+    seed: int = 0
+    """Seed of networks, sampling and environment resets."""
+    eta: float = 10.0
+    """BR step size η."""
+    eval_episodes: int = 100
+    """Deterministic episodes of the final evaluation."""
+    eval_envs: int = 16
+    """Environments of the final evaluation."""
+    checkpoint_every: int = 5
+    """Updates between resumable checkpoints."""
+    snapshot_every: int = 25
+    """Updates between kept adversary snapshots (0: none)."""
+    torch_threads: int = 1
+    """Torch intra-op threads (1 is fastest for 64x64 networks on CPU)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    bonus: BonusConfig = field(default_factory=BonusConfig)
+
+    @property
+    def updates(self) -> int:
+        return self.steps // self.steps_per_update
+
+    def validate(self) -> None:
+        if self.method not in METHODS:
+            raise ImapError(f"unknown method '{self.method}'; choose from {', '.join(METHODS)}")
+        if self.schedule not in SCHEDULES:
+            raise ImapError(f"unknown schedule '{self.schedule}'; choose from {', '.join(SCHEDULES)}")
+        if self.threat not in THREATS:
+            raise ImapError(f"unknown threat '{self.threat}'; choose from {', '.join(THREATS)}")
+        if self.norm not in ("linf", "l2"):
+            raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
+        if self.eps is not None and not self.eps > 0:
+            raise ImapError(f"--eps must be > 0, got {self.eps}")
+        if self.envs < 1 or self.steps_per_update % self.envs:
+            raise ImapError(f"--steps-per-update ({self.steps_per_update}) must be a positive multiple of --envs ({self.envs})")
+        if self.steps < self.steps_per_update:
+            raise ImapError(f"--steps ({self.steps}) is less than one update ({self.steps_per_update} steps)")
+        if self.ppo.minibatch < 1 or self.ppo.minibatch > self.steps_per_update:
+            raise ImapError(f"--minibatch must be in [1, {self.steps_per_update}], got {self.ppo.minibatch}")
+        if self.method == "pc" and self.bonus.pc_capacity < self.steps_per_update:
+            raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
+        if not 0 <= self.bonus.xi <= 1:
+            raise ImapError(f"--xi must be in [0, 1], got {self.bonus.xi}")
+        if self.eval_episodes < 0:
+            raise ImapError(f"--eval-episodes must be ≥ 0, got {self.eval_episodes}")
+        get_task(self.task)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "AttackConfig":
+        d = dict(d)
+        ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
+        bonus = BonusConfig(**d.pop("bonus", {}))
+        return cls(**d, ppo=ppo, bonus=bonus)
+
+
+METRIC_FIELDS = ("update", "step", "time_s", "fps", "victim_return", "victim_return_recent", "episode_length",
+                 "episodes", "r_ex", "r_in", "tau", "lambda", "loss_pi", "loss_v_ex", "loss_v_in", "loss_mimic",
+                 "entropy", "approx_kl", "clipfrac", "ev_ex", "ev_in", "t_collect", "t_bonus", "t_learn")
+
+
+def build_threat(cfg: AttackConfig, n_envs: int) -> SingleAgentThreat:
+    task = get_task(cfg.task)
+    victim = load_victim(cfg.victim, task)
+    return SingleAgentThreat(task, victim, n_envs, kind=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
+                             white_box=cfg.white_box)
+
+
+class Trainer:
+    """The adversary's learner. ``state_dict``/``load_state_dict`` make it resumable."""
+
+    def __init__(self, cfg: AttackConfig, threat: ThreatEnv):
+        cfg.validate()
+        self.cfg, self.threat = cfg, threat
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        p = cfg.ppo
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.actor = GaussianPolicy(threat.obs_dim, threat.act_dim, p.hidden, p.log_std_init)
+        self.critic_ex = critic(threat.obs_dim, p.hidden)
+        self.critic_in = critic(threat.obs_dim, p.hidden)
+        self.opt_actor, self.opt_ex, self.opt_in = (make_adam(m, p.lr) for m in (self.actor, self.critic_ex, self.critic_in))
+        self.obs_rms = RunningMeanStd((threat.obs_dim,))
+        self.victim_rms = RunningMeanStd((threat.victim_obs_dim,))
+        self.ret_ex = ReturnNormalizer(threat.num_envs, p.gamma)
+        self.ret_in = ReturnNormalizer(threat.num_envs, p.gamma)
+        self.bonus = IntrinsicBonus(cfg.method, threat.obs_dim, threat.victim_obs_dim, threat.act_dim, cfg.bonus,
+                                    multi_agent=False, hidden=p.hidden, lr=p.lr, max_grad_norm=p.max_grad_norm)
+        self.schedule = Schedule(cfg.schedule, eta=cfg.eta)
+        self.update_idx = 0
+        self.step = 0
+        self.elapsed = 0.0
+        self.recent_returns: deque[float] = deque(maxlen=100)
+        self._obs: np.ndarray | None = None
+
+    # ---------------------------------------------------------------- rollout
+    def _normalize(self, rms: RunningMeanStd, x: np.ndarray) -> np.ndarray:
+        return rms.normalize(x, self.cfg.ppo.obs_clip)
+
+    def collect(self) -> dict[str, Any]:
+        """One batch of T = steps_per_update / n transitions from every environment."""
+        threat, T, n = self.threat, self.cfg.steps_per_update // self.threat.num_envs, self.threat.num_envs
+        if self._obs is None:
+            self._obs = threat.reset(seed=1_000_000 + 1000 * self.cfg.seed + 100 * self.update_idx)
+        buf: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "act", "logp", "r", "term", "trunc", "next",
+                                                            "vnext", "vstart")}
+        episodes = []
+        for _ in range(T):
+            self.obs_rms.update(self._obs)
+            x = torch.from_numpy(self._normalize(self.obs_rms, self._obs))
+            with torch.no_grad():
+                mean, log_std = self.actor(x)
+                a = mean + log_std.exp() * torch.randn(mean.shape, generator=self.gen)
+                logp = log_prob(mean, log_std, a)
+            out = threat.step(a.clamp(-1.0, 1.0).numpy())
+            for k, v in (("obs", x.numpy()), ("act", a.numpy()), ("logp", logp.numpy()), ("r", out.reward),
+                         ("term", out.terminated), ("trunc", out.truncated), ("next", out.next_obs),
+                         ("vnext", out.victim_next_obs), ("vstart", out.victim_start_obs)):
+                buf[k].append(v)
+            episodes += out.episodes
+            self._obs = out.obs
+        batch = {k: np.stack(v) for k, v in buf.items()}  # (T, n, ...)
+        self.victim_rms.update(batch["vnext"].reshape(T * n, -1))
+        batch["episodes"] = episodes
+        return batch
+
+    # ------------------------------------------------------------- advantages
+    def _values(self, net: torch.nn.Module, x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return net(torch.from_numpy(x.reshape(-1, x.shape[-1]))).numpy().reshape(x.shape[:-1])
+
+    def intrinsic_rewards(self, batch: dict[str, Any]) -> np.ndarray:
+        T, n = batch["r"].shape
+        if not self.bonus.active:
+            return np.zeros((T, n))
+        flat = lambda a: a.reshape(T * n, -1)  # noqa: E731
+        obs = torch.from_numpy(flat(batch["obs"]))
+        with torch.no_grad():
+            mean, log_std = self.actor(obs)
+        b = BonusBatch(obs=obs, next_obs=self._normalize(self.obs_rms, flat(batch["next"])),
+                       victim_next=self._normalize(self.victim_rms, flat(batch["vnext"])),
+                       victim_start=self._normalize(self.victim_rms, flat(batch["vstart"])), mean=mean, log_std=log_std)
+        return self.bonus(b).reshape(T, n)
+
+    # ----------------------------------------------------------------- update
+    def learn(self, batch: dict[str, Any], r_in: np.ndarray) -> dict[str, float]:
+        p, (T, n) = self.cfg.ppo, batch["r"].shape
+        done = batch["term"] | batch["trunc"]
+        term = batch["term"].astype(np.float32)
+        next_n = self._normalize(self.obs_rms, batch["next"])
+        streams = {}
+        for name, net, rewards, norm in (("ex", self.critic_ex, batch["r"], self.ret_ex),
+                                         ("in", self.critic_in, r_in, self.ret_in)):
+            if name == "in" and not self.bonus.active:
+                continue
+            values = self._values(net, batch["obs"])
+            adv, ret = gae(norm(rewards, done), values, self._values(net, next_n), term, done, p.gamma, p.gae_lambda)
+            streams[name] = (adv.reshape(-1), ret.reshape(-1), values.reshape(-1))
+        obs = torch.from_numpy(batch["obs"].reshape(T * n, -1))
+        act = torch.from_numpy(batch["act"].reshape(T * n, -1))
+        old_logp = torch.from_numpy(batch["logp"].reshape(-1))
+        with torch.no_grad():
+            old_mean, old_log_std = self.actor(obs)
+        tau = self.schedule.tau if self.bonus.active else 0.0
+        adv_total = streams["ex"][0] + (tau * streams["in"][0] if "in" in streams else 0.0)
+        adv_t = torch.from_numpy(adv_total.astype(np.float32))
+        rets = {k: torch.from_numpy(v[1].astype(np.float32)) for k, v in streams.items()}
+        stats: dict[str, list[float]] = {k: [] for k in ("loss_pi", "loss_v_ex", "loss_v_in", "loss_mimic", "approx_kl",
+                                                         "clipfrac", "entropy")}
+        for _ in range(p.epochs):
+            for idx in minibatches(T * n, p.minibatch, self.gen):
+                mean, log_std = self.actor(obs[idx])
+                new_logp = log_prob(mean, log_std, act[idx])
+                a = adv_t[idx]
+                a = (a - a.mean()) / (a.std() + 1e-8)
+                loss_pi, clipfrac = policy_loss(new_logp, old_logp[idx], a, p.clip)
+                ent = entropy(log_std).mean()
+                self._step(self.opt_actor, self.actor, loss_pi - p.ent_coef * ent)
+                for name, net, opt in (("ex", self.critic_ex, self.opt_ex), ("in", self.critic_in, self.opt_in)):
+                    if name in rets:
+                        loss_v = 0.5 * ((net(obs[idx]).squeeze(-1) - rets[name][idx]) ** 2).mean()
+                        self._step(opt, net, loss_v)
+                        stats[f"loss_v_{name}"].append(loss_v.item())
+                if self.bonus.divergence is not None:
+                    stats["loss_mimic"].append(self.bonus.divergence.update(obs[idx], old_mean[idx], old_log_std[idx]))
+                with torch.no_grad():
+                    log_ratio = new_logp - old_logp[idx]
+                    stats["approx_kl"].append(float(((log_ratio.exp() - 1) - log_ratio).mean()))
+                stats["loss_pi"].append(loss_pi.item())
+                stats["clipfrac"].append(clipfrac.item())
+                stats["entropy"].append(ent.item())
+        out = {k: float(np.mean(v)) if v else float("nan") for k, v in stats.items()}
+        out["ev_ex"] = explained_variance(streams["ex"][2], streams["ex"][1])
+        out["ev_in"] = explained_variance(streams["in"][2], streams["in"][1]) if "in" in streams else float("nan")
+        return out
+
+    def _step(self, opt: torch.optim.Optimizer, net: torch.nn.Module, loss: torch.Tensor) -> None:
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.ppo.max_grad_norm)
+        opt.step()
+
+    # ------------------------------------------------------------------- loop
+    def train_update(self) -> dict[str, float]:
+        """One iteration of Algorithm 1; returns the metrics row."""
+        t0 = time.perf_counter()
+        batch = self.collect()
+        t1 = time.perf_counter()
+        r_in = self.intrinsic_rewards(batch)
+        t2 = time.perf_counter()
+        stats = self.learn(batch, r_in)
+        t3 = time.perf_counter()
+        n_steps = batch["r"].size
+        self.step += n_steps
+        self.update_idx += 1
+        j = float(batch["r"].mean())  # J_k: the adversary's average extrinsic reward of this batch
+        tau_used = self.schedule.tau if self.bonus.active else 0.0
+        self.schedule.update(self.step / self.cfg.steps, j)
+        self.elapsed += t3 - t0
+        eps = batch["episodes"]
+        self.recent_returns.extend(e.victim_return for e in eps)
+        nan = float("nan")
+        return {"update": self.update_idx, "step": self.step, "time_s": self.elapsed, "fps": n_steps / (t3 - t0),
+                "victim_return": float(np.mean([e.victim_return for e in eps])) if eps else nan,
+                "victim_return_recent": float(np.mean(self.recent_returns)) if self.recent_returns else nan,
+                "episode_length": float(np.mean([e.length for e in eps])) if eps else nan, "episodes": len(eps),
+                "r_ex": j, "r_in": float(r_in.mean()), "tau": tau_used, "lambda": self.schedule.lam, **stats,
+                "t_collect": t1 - t0, "t_bonus": t2 - t1, "t_learn": t3 - t2}
+
+    def adversary(self) -> Adversary:
+        meta = {"obs_dim": self.threat.obs_dim, "act_dim": self.threat.act_dim, "hidden": list(self.cfg.ppo.hidden),
+                "step": self.step, "config": self.cfg.to_dict()}
+        return Adversary(self.actor, self.obs_rms, self.cfg.ppo.obs_clip, meta)
+
+    # ------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "update": self.update_idx, "step": self.step, "elapsed": self.elapsed,
+            "recent_returns": list(self.recent_returns),
+            "actor": self.actor.state_dict(), "critic_ex": self.critic_ex.state_dict(),
+            "critic_in": self.critic_in.state_dict(), "opt_actor": self.opt_actor.state_dict(),
+            "opt_ex": self.opt_ex.state_dict(), "opt_in": self.opt_in.state_dict(),
+            "obs_rms": self.obs_rms.state_dict(), "victim_rms": self.victim_rms.state_dict(),
+            "ret_ex": self.ret_ex.state_dict(), "ret_in": self.ret_in.state_dict(),
+            "bonus": self.bonus.state_dict(), "schedule": self.schedule.state_dict(),
+            "torch_rng": self.gen.get_state(),
+        }
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.update_idx, self.step, self.elapsed = int(d["update"]), int(d["step"]), float(d["elapsed"])
+        self.recent_returns.extend(d["recent_returns"])
+        for name in ("actor", "critic_ex", "critic_in", "opt_actor", "opt_ex", "opt_in", "obs_rms", "victim_rms",
+                     "ret_ex", "ret_in", "bonus", "schedule"):
+            getattr(self, name).load_state_dict(d[name])
+        self.gen.set_state(d["torch_rng"])
+        self._obs = None  # environments restart (MuJoCo state is not checkpointed)
+
+
+ProgressFn = Callable[[dict[str, float]], None]

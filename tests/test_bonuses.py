@@ -1,0 +1,130 @@
+import numpy as np
+import pytest
+import torch
+
+from imap_rl.bonuses import BonusBatch, BonusConfig, IntrinsicBonus, PolicyCoverage, StateCoverage, particle_bonus
+from imap_rl.bonuses.buffer import StateBuffer
+from imap_rl.bonuses.divergence import Divergence
+from imap_rl.bonuses.knn import torch_knn_distances
+from imap_rl.bonuses.risk import risk_bonus
+from imap_rl.ppo import gaussian_kl
+
+
+def brute_force_bonus(queries, reference, query_rows, k):
+    """log(1 + mean of the k smallest distances), the query's own row excluded."""
+    d = np.linalg.norm(queries[:, None, :].astype(np.float64) - reference[None, :, :], axis=-1)
+    d[np.arange(len(queries)), query_rows] = np.inf
+    return np.log1p(np.sort(d, axis=1)[:, :k].mean(1))
+
+
+def test_particle_bonus_matches_brute_force():
+    rng = np.random.default_rng(0)
+    ref = rng.normal(size=(500, 7)).astype(np.float32)
+    rows = rng.choice(500, size=60, replace=False)
+    np.testing.assert_allclose(particle_bonus(ref[rows], ref, 10), brute_force_bonus(ref[rows], ref, rows, 10),
+                               rtol=1e-4, atol=1e-5)
+
+
+def test_torch_fallback_matches_brute_force_with_chunking():
+    rng = np.random.default_rng(1)
+    ref = rng.normal(size=(700, 5)).astype(np.float32)
+    d = torch_knn_distances(ref[:50], ref, 4, query_chunk=16, ref_chunk=64)
+    full = np.sort(np.linalg.norm(ref[:50, None] - ref[None], axis=-1), axis=1)[:, :4]
+    # |q|^2 + |r|^2 - 2 q.r loses ~1e-6 in d^2: self distances come out ~2e-3 instead of 0
+    np.testing.assert_allclose(d, full, rtol=1e-3, atol=5e-3)
+
+
+def test_duplicate_points_count_as_neighbours_not_self():
+    pts = np.zeros((12, 3), np.float32)
+    pts[11] = 1.0
+    b = particle_bonus(pts[:1], pts, 10)  # 10 exact copies besides itself -> mean distance 0
+    assert b[0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_state_coverage_uses_batch_plus_recent_fifo():
+    rng = np.random.default_rng(2)
+    sc = StateCoverage(4, k=3, recent=50)
+    seen = []
+    for _ in range(4):
+        batch = rng.normal(size=(30, 4)).astype(np.float32)
+        recent = np.concatenate(seen)[-50:] if seen else np.zeros((0, 4), np.float32)
+        ref = np.concatenate([batch, recent])
+        np.testing.assert_allclose(sc(batch), brute_force_bonus(batch, ref, np.arange(30), 3), rtol=1e-4, atol=1e-5)
+        seen.append(batch)
+
+
+def test_policy_coverage_is_whole_capped_history_exact_and_ivf():
+    rng = np.random.default_rng(3)
+    exact = PolicyCoverage(3, k=5, capacity=400, exact_below=10**9)
+    ivf = PolicyCoverage(3, k=5, capacity=400, exact_below=150, nprobe=64)
+    seen = []
+    for step in range(6):
+        batch = (rng.normal(size=(100, 3)) + step).astype(np.float32)
+        seen.append(batch)
+        ref = np.concatenate(seen)[-400:]
+        rows = np.arange(len(ref) - 100, len(ref))
+        want = brute_force_bonus(batch, ref, rows, 5)
+        np.testing.assert_allclose(exact(batch), want, rtol=1e-4, atol=1e-5)
+        got = ivf(batch)
+        assert np.corrcoef(got, want)[0, 1] > 0.99
+    assert ivf.index.backend == "ivf" and exact.index.backend == "exact"
+
+
+def test_policy_coverage_state_round_trip():
+    rng = np.random.default_rng(4)
+    a = PolicyCoverage(3, k=3, capacity=250, exact_below=10**9)
+    for _ in range(4):
+        a(rng.normal(size=(100, 3)).astype(np.float32))
+    b = PolicyCoverage(3, k=3, capacity=250, exact_below=10**9)
+    b.load_state_dict(a.state_dict())
+    x = rng.normal(size=(100, 3)).astype(np.float32)
+    np.testing.assert_allclose(a(x), b(x))
+
+
+def test_state_buffer_fifo_order_and_ids():
+    buf = StateBuffer(5, 1)
+    for chunk in ([0, 1, 2], [3, 4, 5, 6]):
+        buf.add(np.array(chunk, np.float32)[:, None])
+    assert buf.ordered()[:, 0].tolist() == [2, 3, 4, 5, 6]
+    assert (buf.first_id, buf.total) == (2, 7)
+
+
+def test_risk_bonus():
+    nxt = np.array([[3.0, 4.0], [0.0, 0.0]])
+    np.testing.assert_allclose(risk_bonus(nxt, np.zeros((2, 2))), [-5.0, 0.0])
+
+
+def test_gaussian_kl_matches_torch_distributions():
+    g = torch.Generator().manual_seed(0)
+    mp, mq = torch.randn(6, 3, generator=g), torch.randn(6, 3, generator=g)
+    lp, lq = torch.randn(6, 3, generator=g) * 0.3, torch.randn(6, 3, generator=g) * 0.3
+    p = torch.distributions.Normal(mp, lp.exp())
+    q = torch.distributions.Normal(mq, lq.exp())
+    ref = torch.distributions.kl_divergence(p, q).sum(-1)
+    torch.testing.assert_close(gaussian_kl(mp, lp, mq, lq), ref, rtol=1e-5, atol=1e-6)
+
+
+def test_divergence_mimic_learns_to_follow_the_policy():
+    torch.manual_seed(0)
+    d = Divergence(4, 2, (16, 16), lr=3e-3, max_grad_norm=10.0)
+    obs = torch.randn(256, 4)
+    mean, log_std = torch.tanh(obs[:, :2] * 2), torch.full((256, 2), -0.5)
+    before = d.bonus(obs, mean, log_std).mean()
+    for _ in range(300):
+        d.update(obs, mean, log_std)
+    after = d.bonus(obs, mean, log_std).mean()
+    assert before > 0.3 and after < 0.1 * before
+
+
+@pytest.mark.parametrize("method", ["sc", "pc"])
+def test_multi_agent_coverage_mixes_adversary_and_victim(method):
+    rng = np.random.default_rng(5)
+    adv, vic = rng.normal(size=(64, 3)).astype(np.float32), rng.normal(size=(64, 5)).astype(np.float32)
+    batch = BonusBatch(obs=torch.zeros(64, 3), next_obs=adv, victim_next=vic, victim_start=vic,
+                       mean=torch.zeros(64, 2), log_std=torch.zeros(64, 2))
+    cfg = BonusConfig(k=4, xi=0.25)
+    mixed = IntrinsicBonus(method, 3, 5, 2, cfg, multi_agent=True, hidden=(8,), lr=1e-3, max_grad_norm=1.0)(batch)
+    want = 0.75 * particle_bonus(adv, adv, 4) + 0.25 * particle_bonus(vic, vic, 4)
+    np.testing.assert_allclose(mixed, want, rtol=1e-4, atol=1e-5)
+    single = IntrinsicBonus(method, 3, 5, 2, cfg, multi_agent=False, hidden=(8,), lr=1e-3, max_grad_norm=1.0)(batch)
+    np.testing.assert_allclose(single, particle_bonus(adv, adv, 4), rtol=1e-4, atol=1e-5)  # ξ only applies in games
