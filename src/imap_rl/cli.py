@@ -159,6 +159,8 @@ def attack(
     sc_recent: int = typer.Option(BonusConfig.sc_recent, help="SC recent-state FIFO size."),
     white_box: bool = typer.Option(False, "--white-box", help="Reward = -victim reward (NOT black-box; for comparison)."),
     eval_episodes: int = typer.Option(AttackConfig.eval_episodes, help="Deterministic episodes of the final evaluation."),
+    checkpoint_every: int = typer.Option(AttackConfig.checkpoint_every, help="Updates between resumable checkpoints."),
+    snapshot_every: int = typer.Option(AttackConfig.snapshot_every, help="Updates between kept adversary snapshots (0: none)."),
     run_dir: Optional[Path] = typer.Option(None, help="Run directory (default: runs/attack/<time>-<task>-<victim>-<method>-<schedule>-s<seed>)."),
     resume: Optional[Path] = typer.Option(None, help="Continue the interrupted run in this directory from its last checkpoint (other options are taken from its config.json)."),
 ) -> None:
@@ -169,7 +171,8 @@ def attack(
     if resume is None:
         cfg = AttackConfig(task=task, victim=victim, method=method, schedule=schedule, steps=steps, seed=seed, eps=eps,
                            norm=norm, threat=threat, envs=envs, steps_per_update=steps_per_update, eta=eta,
-                           white_box=white_box, eval_episodes=eval_episodes,
+                           white_box=white_box, eval_episodes=eval_episodes, checkpoint_every=checkpoint_every,
+                           snapshot_every=snapshot_every,
                            ppo=PPOConfig(minibatch=minibatch, epochs=epochs, lr=lr),
                            bonus=BonusConfig(pc_capacity=pc_capacity, sc_recent=sc_recent))
         cfg.validate()

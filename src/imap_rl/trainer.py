@@ -94,6 +94,8 @@ class AttackConfig:
             raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
         if not 0 <= self.bonus.xi <= 1:
             raise ImapError(f"--xi must be in [0, 1], got {self.bonus.xi}")
+        if self.checkpoint_every < 1 or self.snapshot_every < 0:
+            raise ImapError("--checkpoint-every must be ≥ 1 and --snapshot-every ≥ 0")
         if self.eval_episodes < 0:
             raise ImapError(f"--eval-episodes must be ≥ 0, got {self.eval_episodes}")
         get_task(self.task)
@@ -214,8 +216,8 @@ class Trainer:
         obs = torch.from_numpy(batch["obs"].reshape(T * n, -1))
         act = torch.from_numpy(batch["act"].reshape(T * n, -1))
         old_logp = torch.from_numpy(batch["logp"].reshape(-1))
-        with torch.no_grad():
-            old_mean, old_log_std = self.actor(obs)
+        with torch.no_grad():  # π_behaviour for the mimic; cloned: log_std is a view of a parameter Adam updates
+            old_mean, old_log_std = (t.clone() for t in self.actor(obs))
         tau = self.schedule.tau if self.bonus.active else 0.0
         adv_total = streams["ex"][0] + (tau * streams["in"][0] if "in" in streams else 0.0)
         adv_t = torch.from_numpy(adv_total.astype(np.float32))

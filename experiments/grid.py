@@ -1,0 +1,116 @@
+"""Run a grid of attacks two at a time, resumably, and keep a results table up to date.
+
+    python experiments/grid.py dense-ppo            # run (or continue) the grid
+    python experiments/grid.py dense-ppo --table    # only rebuild the table from finished runs
+
+Run directories go to ``runs/experiments/<grid>/<name>`` (not committed: checkpoints are
+large); a finished run has ``evaluation.json``, an unfinished one is resumed with
+``imap-rl attack --resume``. After every finished run the grid's ``results.md`` and
+``results.json`` under ``experiments/<grid>/`` are rewritten atomically.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+RUNS = ROOT.parent / "runs" / "experiments"
+STEPS = 2_000_000
+
+GRIDS: dict[str, list[tuple[str, list[str]]]] = {
+    # issue 3: the four zoo PPO victims, SA-RL vs IMAP-PC, 2 seeds, 2M steps
+    "dense-ppo": [
+        (f"{task}-{method}-s{seed}", ["--task", task, "--victim", f"zoo:PPO/{task}", "--method", method,
+                                      "--seed", str(seed), "--steps", str(STEPS)])
+        for task in ("hopper", "walker2d", "halfcheetah", "ant") for seed in (0, 1) for method in ("sa-rl", "pc")
+    ],
+    # issue 3: every regulariser learns (Walker2d PPO victim, one seed)
+    "walker-methods": [
+        (f"walker2d-{m}-{s}-s0", ["--task", "walker2d", "--victim", "zoo:PPO/walker2d", "--method", m, "--schedule", s,
+                                  "--seed", "0", "--steps", str(STEPS)])
+        for m, s in (("sc", "const"), ("r", "const"), ("d", "const"), ("pc", "br"))
+    ],
+}
+
+
+def run_one(grid: str, name: str, args: list[str]) -> str:
+    run_dir = RUNS / grid / name
+    if (run_dir / "evaluation.json").exists():
+        return f"{name}: done before"
+    cmd = ["--resume", str(run_dir)] if (run_dir / "config.json").exists() else [*args, "--run-dir", str(run_dir)]
+    log = RUNS / grid / f"{name}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "IMAP_RL_FAISS_THREADS": "1"}  # two runs share the two cores
+    with log.open("a") as f:
+        rc = subprocess.call([sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f, stderr=subprocess.STDOUT, env=env)
+    return f"{name}: exit {rc}"
+
+
+def table(grid: str) -> None:
+    rows = []
+    for name, args in GRIDS[grid]:
+        path = RUNS / grid / name / "evaluation.json"
+        if not path.exists():
+            continue
+        ev = json.loads(path.read_text())
+        c = ev["config"]
+        s = {k: v["summary"] for k, v in ev["results"].items()}
+        metrics = (RUNS / grid / name / "metrics.csv").read_text().splitlines()
+        rows.append({"name": name, "task": c["task"], "victim": c["victim"], "method": c["method"],
+                     "schedule": c["schedule"], "seed": c["seed"], "steps": c["steps"],
+                     "clean": s["none"]["mean"], "random": s["random"]["mean"], "adversary": s["adversary"]["mean"],
+                     "adversary_std": s["adversary"]["std"], "episodes": s["adversary"]["episodes"],
+                     "train_minutes": float(metrics[-1].split(",")[2]) / 60 if len(metrics) > 1 else float("nan")})
+    out = ROOT / grid
+    out.mkdir(exist_ok=True)
+    tmp = out / ".results.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    tmp.replace(out / "results.json")
+    lines = [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
+             f"Victim returns under attack, {rows[0]['episodes'] if rows else '?'} deterministic episodes each "
+             "(episode i reset with seed i); clean and random rows from the same evaluation.", "",
+             "| run | victim | method | seed | steps | clean | random | adversary | adversary / clean | train min |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        meth = r["method"] + ("" if r["schedule"] == "const" else f"+{r['schedule']}")
+        lines.append(f"| {r['name']} | {r['victim']} | {meth} | {r['seed']} | {r['steps']:,} | {r['clean']:.0f} | "
+                     f"{r['random']:.0f} | {r['adversary']:.0f} ± {r['adversary_std']:.0f} | "
+                     f"{100 * r['adversary'] / r['clean']:.0f} % | {r['train_minutes']:.0f} |")
+    by = {}
+    for r in rows:
+        by.setdefault((r["victim"], r["method"], r["schedule"]), []).append(r["adversary"] / r["clean"])
+    if by:
+        lines += ["", "Per victim and method (mean over seeds of adversary / clean):", "",
+                  "| victim | method | seeds | adversary / clean |", "|---|---|---|---|"]
+        for (v, m, sch), fr in sorted(by.items()):
+            lines.append(f"| {v} | {m}{'' if sch == 'const' else '+' + sch} | {len(fr)} | {100 * np.mean(fr):.0f} % |")
+    tmp = out / ".results.md.tmp"
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(out / "results.md")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("grid", choices=sorted(GRIDS))
+    p.add_argument("--table", action="store_true", help="only rebuild the results table")
+    p.add_argument("--parallel", type=int, default=2)
+    args = p.parse_args()
+    if args.table:
+        return table(args.grid)
+    with ThreadPoolExecutor(args.parallel) as pool:
+        futures = [pool.submit(run_one, args.grid, n, a) for n, a in GRIDS[args.grid]]
+        for f in futures:
+            print(time.strftime("%H:%M:%S"), f.result(), flush=True)
+            table(args.grid)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,168 @@
+"""The attack engine end to end: determinism, learning, bad input, resume and SIGKILL safety."""
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from imap_rl.attack import attack
+from imap_rl.errors import ImapError
+from imap_rl.ppo import PPOConfig
+from imap_rl.trainer import AttackConfig
+
+TIMING = {"time_s", "fps", "t_collect", "t_bonus", "t_learn"}
+
+
+def tiny(**kw):
+    base = dict(steps=2048, envs=8, steps_per_update=1024, eval_episodes=2, eval_envs=2, checkpoint_every=1,
+                ppo=PPOConfig(minibatch=256, epochs=2))
+    base.update(kw)
+    return AttackConfig(**base)
+
+
+def metrics(run_dir):
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def same(a, b):
+    return a == b or (isinstance(a, str) and a.lower() == "nan" and b.lower() == "nan")
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "sc", "pc", "r", "d"])
+def test_same_seed_same_metrics(tmp_path, method):
+    attack(tiny(method=method, schedule="br"), run_dir=tmp_path / "a")
+    attack(tiny(method=method, schedule="br"), run_dir=tmp_path / "b")
+    ra, rb = metrics(tmp_path / "a"), metrics(tmp_path / "b")
+    assert len(ra) == 2
+    for x, y in zip(ra, rb):
+        for k in x:
+            if k not in TIMING:
+                assert same(x[k], y[k]), (k, x[k], y[k])
+    if method != "sa-rl":
+        assert float(ra[-1]["r_in"]) != 0.0
+    ea = json.loads((tmp_path / "a" / "evaluation.json").read_text())
+    eb = json.loads((tmp_path / "b" / "evaluation.json").read_text())
+    assert ea["results"]["adversary"]["returns"] == eb["results"]["adversary"]["returns"]
+
+
+def test_run_dir_contents(tmp_path):
+    run, result = attack(tiny(snapshot_every=1), run_dir=tmp_path / "r")
+    names = {p.name for p in run.path.iterdir()}
+    assert {"config.json", "metrics.csv", "tb", "checkpoint.pt", "adversary.pt", "evaluation.json", "snapshots"} <= names
+    assert any((run.path / "tb").iterdir()) and len(list((run.path / "snapshots").iterdir())) == 1
+    cfg = json.loads((run.path / "config.json").read_text())
+    assert cfg["format"] == "imap-rl/attack-run" and cfg["config"]["method"] == "pc" and "mujoco" in cfg["versions"]
+    assert set(result["results"]) == {"none", "random", "adversary"}
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"method": "imap"}, "unknown method 'imap'"), ({"schedule": "cosine"}, "unknown schedule 'cosine'"),
+    ({"eps": 0.0}, "--eps must be > 0"), ({"eps": -1.0}, "--eps must be > 0"),
+    ({"steps": 1000}, "less than one update"), ({"threat": "reward"}, "unknown threat"),
+    ({"task": "pogo"}, "unknown task"), ({"victim": "zoo:PPO/ant"}, "expects 111-dim observations"),
+])
+def test_bad_config_writes_nothing(tmp_path, kw, msg):
+    with pytest.raises(ImapError, match=msg):
+        attack(tiny(**kw), run_dir=tmp_path / "r")
+    assert not (tmp_path / "r").exists()
+
+
+def test_existing_run_dir_is_not_overwritten(tmp_path):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "notes.txt").write_text("mine")
+    with pytest.raises(ImapError, match="already exists"):
+        attack(tiny(), run_dir=d)
+    assert [p.name for p in d.iterdir()] == ["notes.txt"]
+
+
+def test_resume_rejects_foreign_and_unreadable_dirs(tmp_path):
+    with pytest.raises(ImapError, match="not a directory"):
+        attack(resume=tmp_path / "missing")
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "config.json").write_text('{"format": "something-else"}')
+    with pytest.raises(ImapError, match="not an imap-rl attack run"):
+        attack(resume=foreign)
+    (foreign / "config.json").write_text("{broken")
+    with pytest.raises(ImapError, match="cannot read"):
+        attack(resume=foreign)
+    assert sorted(p.name for p in foreign.iterdir()) == ["config.json"]
+    run, _ = attack(tiny(), run_dir=tmp_path / "ok")
+    before = {p.name: p.stat().st_mtime_ns for p in run.path.iterdir()}
+    (run.path / "checkpoint.pt").write_bytes(b"garbage")
+    with pytest.raises(ImapError, match="checkpoint .* is unreadable"):
+        attack(resume=run.path)
+    after = {p.name: p.stat().st_mtime_ns for p in run.path.iterdir() if p.name != "checkpoint.pt"}
+    assert after == {k: v for k, v in before.items() if k != "checkpoint.pt"}
+
+
+def _cli(args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "imap_rl", "attack", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "COLUMNS": "200"}, **kw)
+
+
+SMALL = ["--envs", "8", "--steps-per-update", "512", "--minibatch", "256", "--epochs", "2", "--eval-episodes", "2",
+         "--method", "pc", "--steps", str(512 * 12)]
+
+
+def test_sigkill_at_any_moment_resumes_cleanly(tmp_path):
+    run = tmp_path / "run"
+    # kill repeatedly at different moments, then let it finish
+    for delay in (0.3, 1.9, 3.1):
+        p = _cli([*SMALL, "--run-dir", str(run)] if not run.exists() else ["--resume", str(run)])
+        deadline = time.time() + 120
+        while not (run / "metrics.csv").exists() and time.time() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        time.sleep(delay)
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        for name in ("config.json",):
+            json.loads((run / name).read_text())
+    p = _cli(["--resume", str(run)])
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    rows = metrics(run)
+    assert [int(r["update"]) for r in rows] == list(range(1, 13))
+    assert (run / "adversary.pt").exists() and json.loads((run / "evaluation.json").read_text())["results"]
+    assert not [p for p in run.rglob("*.tmp")]
+
+
+def test_cli_bad_input_exit_code(tmp_path):
+    for args, msg in ((["--method", "imap"], "unknown method"), (["--schedule", "x"], "unknown schedule"),
+                      (["--eps", "0"], "--eps must be > 0"), (["--steps", "10"], "less than one update"),
+                      (["--resume", str(tmp_path)], "not an imap-rl run")):
+        p = _cli([*args, "--run-dir", str(tmp_path / "r")] if "--resume" not in args else args)
+        out, err = p.communicate(timeout=120)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert p.returncode == 2 and len(lines) == 1 and msg in lines[0], err
+        assert not (tmp_path / "r").exists()
+
+
+def test_evaluate_reloads_a_trained_adversary(tmp_path):
+    run, result = attack(tiny(eval_episodes=3, eval_envs=3), run_dir=tmp_path / "r")
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "3",
+                        "--envs", "3", "--out", str(tmp_path / "e.json")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    again = json.loads((tmp_path / "e.json").read_text())
+    assert again["results"]["adversary"]["returns"] == result["results"]["adversary"]["returns"]
+    assert math.isfinite(again["results"]["none"]["summary"]["mean"])
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pc"])
+def test_adversary_learns_to_break_the_zoo_hopper(tmp_path, zoo, method):
+    """123k adversary steps already take the zoo PPO Hopper well below its clean return
+    (measured: SA-RL 74 %, IMAP-PC 80 % of clean; random noise does not hurt this victim)."""
+    cfg = AttackConfig(task="hopper", victim="zoo:PPO/hopper", method=method, steps=4096 * 30, envs=32,
+                       steps_per_update=4096, seed=0, eval_episodes=20, eval_envs=10, ppo=PPOConfig(minibatch=512))
+    _, result = attack(cfg, run_dir=tmp_path / "r")
+    s = {k: v["summary"]["mean"] for k, v in result["results"].items()}
+    assert s["adversary"] < 0.85 * s["none"], s
+    assert s["adversary"] < s["random"] - 200, s
