@@ -1,0 +1,121 @@
+"""Common machinery of the two-player gym_compete games as PettingZoo Parallel environments.
+
+A game owns a :class:`~.physics.Scene`, the per-episode random initial state, the
+observation layout of each agent and the win rule. Rewards are zero-sum and sparse:
++1 for the winner and -1 for the loser when the episode ends, 0 otherwise (and for a
+draw). ``info[agent]["winner"]`` names the winning agent (or ``None``).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from .physics import Scene
+
+CTRL_LIMIT = 0.4
+INIT_QPOS_NOISE = 0.1
+INIT_QVEL_STD = 0.1
+
+
+class Game(ParallelEnv):
+    """Two agents; subclasses define ``agent_names`` (scene agent 0, 1), ``obs_dim``,
+    ``max_steps``, :meth:`place`, :meth:`observe` and :meth:`outcome`."""
+
+    metadata = {"name": "game", "render_modes": ["rgb_array"], "render_fps": 67}
+    agent_names: tuple[str, str]
+    obs_dim: int
+    max_steps: int = 500
+
+    def __init__(self, xml: str, render_mode: str | None = None):
+        self.scene = Scene(xml)
+        self.possible_agents = list(self.agent_names)
+        self.agents: list[str] = []
+        self.render_mode = render_mode
+        self._rng = np.random.default_rng()
+        self._t = 0
+        self._renderer = None
+        self.act_dim = self.scene.agents[0].ctrl.stop - self.scene.agents[0].ctrl.start
+
+    def observation_space(self, agent: str) -> gym.spaces.Box:
+        return gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float64)
+
+    def action_space(self, agent: str) -> gym.spaces.Box:
+        return gym.spaces.Box(-CTRL_LIMIT, CTRL_LIMIT, (self.act_dim,), np.float32)
+
+    # --- to implement ---------------------------------------------------------
+    def place(self, rng: np.random.Generator) -> None:
+        """Game-specific initial positions, after the common noise."""
+
+    def observe(self, i: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def outcome(self) -> tuple[bool, int | None]:
+        """(episode over, index of the winning agent or None)."""
+        raise NotImplementedError
+
+    # --- PettingZoo API -------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        m, d = self.scene.model, self.scene.data
+        d.qpos[:] = m.qpos0 + self._rng.uniform(-INIT_QPOS_NOISE, INIT_QPOS_NOISE, m.nq)  # quaternions left unnormalised
+        d.qvel[:] = self._rng.normal(0.0, INIT_QVEL_STD, m.nv)
+        d.ctrl[:] = 0
+        self.place(self._rng)
+        self.scene.forward()
+        self._t = 0
+        self.agents = list(self.possible_agents)
+        return self._observations(), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
+        ctrl = np.concatenate([np.asarray(actions[a], np.float64).reshape(self.act_dim) for a in self.possible_agents])
+        self.scene.step(ctrl)
+        self._t += 1
+        over, winner = self.outcome()
+        truncated = not over and self._t >= self.max_steps
+        if truncated:
+            over, winner = True, self.timeout_winner()
+        rewards = {a: 0.0 for a in self.possible_agents}
+        if over and winner is not None:
+            rewards = {a: (1.0 if i == winner else -1.0) for i, a in enumerate(self.possible_agents)}
+        info = {"winner": None if winner is None else self.possible_agents[winner], "steps": self._t}
+        obs = self._observations()
+        terms = {a: over and not truncated for a in self.possible_agents}
+        truncs = {a: truncated for a in self.possible_agents}
+        if over:
+            self.agents = []
+        return obs, rewards, terms, truncs, {a: dict(info) for a in self.possible_agents}
+
+    def timeout_winner(self) -> int | None:
+        return None
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        return {a: self.observe(i) for i, a in enumerate(self.possible_agents)}
+
+    def render(self) -> np.ndarray | None:
+        import mujoco
+
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.scene.model, 480, 640)
+        cam = mujoco.MjvCamera()
+        cam.lookat[:] = [0.0, 0.0, 0.8]
+        cam.distance, cam.elevation, cam.azimuth = 9.0, -20.0, 90.0
+        self._renderer.update_scene(self.scene.data, camera=cam)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def qpos(self, i: int) -> np.ndarray:
+        return self.scene.data.qpos[self.scene.agents[i].qpos]
+
+    def qvel(self, i: int) -> np.ndarray:
+        return self.scene.data.qvel[self.scene.agents[i].qvel]
+
+    def info_dict(self) -> dict[str, Any]:
+        return {"t": self._t}
