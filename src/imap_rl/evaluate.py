@@ -1,28 +1,37 @@
 """Victim evaluation: N seeded episodes on a batch of environments, with or without an attack.
 
-Episode ``i`` starts from ``env.reset(seed=seed + i)`` whatever the number of parallel
+Episode ``i`` starts from ``reset(seed=seed + i)`` whatever the number of parallel
 environments, and the random attack of episode ``i`` draws from its own generator, so
 an episode's initial state and noise stream do not depend on ``envs``. (Batched float32
 inference of a different batch size can still differ in the last bit, which chaotic
 locomotion can amplify; same config ⇒ same numbers.)
+
+Single-agent tasks report the victim's return; games report the attack success rate
+ASR = adversary wins / episodes with a Wilson 95 % interval.
 """
 from __future__ import annotations
 
+import math
 import platform
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Literal
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
 from . import __version__
 from .errors import ImapError
-from .tasks import Task, get_task
-from .threats import Norm, SingleAgentThreat, random_direction
-from .victims import Victim, load_victim
+from .tasks import resolve_task
+from .threats import Norm, SlotThreat, random_direction
 
-Attack = Literal["none", "random"]
 ATTACKS: tuple[str, ...] = ("none", "random")
+GAME_ATTACKS: tuple[str, ...] = ("none", "random", "zoo")
+
+
+class Attack(Protocol):
+    """Adversary outputs in [-1, 1] for the current adversary observations of all slots."""
+
+    def __call__(self, obs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray: ...
 
 
 @dataclass
@@ -30,11 +39,11 @@ class EvaluateConfig:
     """Settings of ``imap-rl evaluate`` (the CLI's defaults come from here)."""
 
     task: str = "hopper"
-    """Task name: hopper, walker2d, halfcheetah or ant."""
-    victim: str = "builtin:hopper"
-    """Victim spec, e.g. builtin:hopper, zoo:PPO/hopper, sb3:model.zip+vecnormalize.pkl."""
+    """Task: hopper, walker2d, halfcheetah, ant, or a game: you-shall-not-pass, kick-and-defend."""
+    victim: str | None = None
+    """Victim spec, e.g. builtin:hopper, zoo:PPO/hopper, sb3:model.zip+vecnormalize.pkl (default: the task's)."""
     attacks: tuple[str, ...] = ATTACKS
-    """Which attacks to evaluate: none (clean) and/or random (uniform noise in the ε-ball)."""
+    """none (clean; games: a do-nothing opponent), random (uniform in the ε-ball / control range), zoo (games: the zoo opponent)."""
     episodes: int = 50
     """Episodes per attack."""
     envs: int = 8
@@ -57,9 +66,20 @@ class EvaluateConfig:
             raise ImapError(f"--eps must be > 0, got {self.eps}")
         if self.norm not in ("linf", "l2"):
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
-        bad = [a for a in self.attacks if a not in ATTACKS]
+        allowed = GAME_ATTACKS if resolve_task(self.task).is_game else ATTACKS
+        bad = [a for a in self.attacks if a not in allowed]
         if bad or not self.attacks:
-            raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'}; choose from {', '.join(ATTACKS)}")
+            raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for {self.task}; "
+                            f"choose from {', '.join(allowed)}")
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 @dataclass
@@ -67,77 +87,91 @@ class EpisodeStats:
     attack: str
     returns: list[float]
     lengths: list[int]
-    successes: list[bool] | None = None
+    victim_won: list[bool] | None = None
+    adversary_won: list[bool] | None = None
     seconds: float = 0.0
-    summary: dict[str, float] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         r = np.asarray(self.returns, np.float64)
         self.summary = {"mean": float(r.mean()), "std": float(r.std()), "min": float(r.min()),
                         "max": float(r.max()), "mean_length": float(np.mean(self.lengths)), "episodes": len(r)}
-        if self.successes is not None:
-            self.summary["success_rate"] = float(np.mean(self.successes))
+        if self.adversary_won is not None and self.victim_won is not None:
+            n, k = len(self.adversary_won), int(np.sum(self.adversary_won))
+            self.summary.update(asr=k / n, asr_ci95=list(wilson_interval(k, n)),
+                                victim_win_rate=float(np.mean(self.victim_won)),
+                                draw_rate=float(np.mean(~np.asarray(self.victim_won) & ~np.asarray(self.adversary_won))))
 
 
-#: An attack during evaluation: (raw observations (n, d), per-env generators) -> adversary outputs in [-1, 1].
-AttackFn = Callable[[np.ndarray, list[np.random.Generator]], np.ndarray]
+def run_episodes(threat: SlotThreat, *, episodes: int, seed: int, attack: Attack | None = None,
+                 progress: Callable[[int], None] | None = None) -> EpisodeStats:
+    """Run ``episodes`` victim episodes over the threat's slots; episode i is reset with ``seed + i``.
 
-
-def run_episodes(threat: SingleAgentThreat, *, episodes: int, seed: int, attack: AttackFn | None = None,
-                 deterministic: bool = True, progress: Callable[[int], None] | None = None) -> tuple[list[float], list[int]]:
-    """Run ``episodes`` victim episodes over the threat's environments; episode i is reset with ``seed + i``.
-
-    ``attack=None`` is the clean victim (a zero perturbation).
+    ``attack=None`` is the clean victim (a zero perturbation; in games a do-nothing opponent).
+    An attack with a ``reset(mask)`` method is told where new episodes start.
     """
-    pool, victim = threat.envs, threat.victim
-    n = min(len(pool), episodes)
-    returns = np.zeros(episodes)
-    lengths = np.zeros(episodes, np.int64)
-    slot_episode = np.full(n, -1)
-    obs = np.zeros((n, threat.obs_dim))
-    rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(n)]
-    act_rng = np.random.default_rng(seed)
+    n = min(threat.num_envs, episodes)
+    returns, lengths = np.zeros(episodes), np.zeros(episodes, np.int64)
+    v_won, a_won = np.zeros(episodes, bool), np.zeros(episodes, bool)
+    slot_episode = np.full(threat.num_envs, -1)
+    rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(threat.num_envs)]
     next_episode = 0
 
-    def start(slot: int) -> None:
+    def start(j: int) -> bool:
         nonlocal next_episode
         if next_episode >= episodes:
-            slot_episode[slot] = -1
-            return
-        slot_episode[slot] = next_episode
-        obs[slot], _ = pool[slot].reset(seed=seed + next_episode)
-        rngs[slot] = np.random.default_rng([seed, next_episode])
+            slot_episode[j] = -1
+            return False
+        slot_episode[j] = next_episode
+        threat.reset_slot(j, seed + next_episode)
+        rngs[j] = np.random.default_rng([seed, next_episode])
         next_episode += 1
+        return True
 
-    for j in range(n):
-        start(j)
-    victim.reset(np.ones(n, bool))
+    started = np.array([start(j) if j < n else False for j in range(threat.num_envs)])
+    t0 = time.perf_counter()
     while (slot_episode >= 0).any():
-        a = attack(obs, rngs) if attack is not None else np.zeros((n, threat.act_dim), np.float32)
-        actions = threat.victim_actions(obs, a, deterministic=deterministic, rng=act_rng)
-        started = np.zeros(n, bool)
-        for j in np.flatnonzero(slot_episode >= 0):
+        threat.begin_episodes(started)
+        if hasattr(attack, "reset"):
+            attack.reset(started)  # type: ignore[union-attr]
+        active = slot_episode >= 0
+        a = attack(threat.obs, rngs) if attack is not None else np.zeros((threat.num_envs, threat.act_dim), np.float32)
+        out = threat.step_slots(a, active)
+        started = np.zeros(threat.num_envs, bool)
+        for j in np.flatnonzero(active):
             ep = slot_episode[j]
-            obs[j], r, terminated, truncated, _ = pool[j].step(actions[j])
-            returns[ep] += r
+            returns[ep] += out.victim_reward[j]
             lengths[ep] += 1
-            if terminated or truncated:
+            if out.terminated[j] or out.truncated[j]:
+                v_won[ep], a_won[ep] = out.victim_won[j], out.adversary_won[j]
                 if progress:
                     progress(1)
-                start(j)
-                started[j] = True
-        if started.any():
-            victim.reset(started)
-    return returns.tolist(), lengths.tolist()
+                started[j] = start(j)
+    game = getattr(threat, "is_game", False)
+    return EpisodeStats("", returns.tolist(), lengths.tolist(), v_won.tolist() if game else None,
+                        a_won.tolist() if game else None, seconds=time.perf_counter() - t0)
 
 
-def random_attack(norm: Norm) -> AttackFn:
-    """Uniform samples from the unit ball every step (scaled by ε inside the threat)."""
+def random_attack(norm: Norm) -> Attack:
+    """Uniform samples from the unit ball every step (scaled by ε, or to the control range, by the threat)."""
 
     def fn(obs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
         return np.stack([random_direction(g, (obs.shape[1],), norm) for g in rngs[:len(obs)]]).astype(np.float32)
 
     return fn
+
+
+class PolicyAttack:
+    """A frozen policy with the Victim interface acting as the opponent (e.g. the zoo blocker)."""
+
+    def __init__(self, policy: Any, scale: float):
+        self.policy, self.scale = policy, scale
+
+    def reset(self, mask: np.ndarray) -> None:
+        self.policy.reset(mask)
+
+    def __call__(self, obs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
+        return self.policy.act(self.policy.normalize(obs)) / self.scale
 
 
 def versions() -> dict[str, str]:
@@ -149,55 +183,83 @@ def versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "torch": torch.__version__}
 
 
+def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat: str = "observation",
+                eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
+                deterministic: bool = True, seed: int = 0) -> SlotThreat:
+    """The threat environment of a task: observation/action perturbation, or the opponent in a game."""
+    from .threats import SingleAgentThreat
+    from .victims import load_victim
+
+    task = resolve_task(task_name)
+    victim = load_victim(victim_spec or task.default_victim, task)
+    rng = np.random.default_rng(seed)
+    if task.is_game:
+        from .threats.opponent import OpponentThreat
+
+        return OpponentThreat(task.game, victim, n_envs, victim_deterministic=deterministic, victim_rng=rng)
+    return SingleAgentThreat(task, victim, n_envs, kind=threat, eps=eps, norm=norm, white_box=white_box,  # type: ignore[arg-type]
+                             victim_deterministic=deterministic, victim_rng=rng)
+
+
+def _baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm) -> dict[str, Attack | None]:
+    out: dict[str, Attack | None] = {}
+    for name in names:
+        if name == "none":
+            out[name] = None
+        elif name == "random":
+            out[name] = random_attack(norm)
+        else:  # zoo opponent of a game
+            from .games.base import CTRL_LIMIT
+            from .victims import load_victim
+
+            task = resolve_task(task_name)
+            out[name] = PolicyAttack(load_victim(task.game.zoo_opponent, task), CTRL_LIMIT)
+    return out
+
+
+def _run_all(threat: SlotThreat, attacks: dict[str, Attack | None], episodes: int, seed: int,
+             progress: Callable[[str, int], Callable[[int], None]] | None) -> dict[str, Any]:
+    results = {}
+    try:
+        for name, fn in attacks.items():
+            stats = run_episodes(threat, episodes=episodes, seed=seed, attack=fn,
+                                 progress=progress(name, episodes) if progress else None)
+            stats.attack = name
+            results[name] = asdict(stats)
+    finally:
+        threat.close()
+    return results
+
+
 def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int], None]] | None = None) -> dict[str, Any]:
     """Evaluate ``cfg.victim`` on ``cfg.task`` under each of ``cfg.attacks``; returns a JSON-ready dict."""
     cfg.validate()
-    task = get_task(cfg.task)
-    victim = load_victim(cfg.victim, task)
-    eps = task.eps if cfg.eps is None else cfg.eps
-    threat = SingleAgentThreat(task, victim, min(cfg.envs, cfg.episodes), eps=eps, norm=cfg.norm)
-    results = {}
-    try:
-        for attack in cfg.attacks:
-            fn = random_attack(cfg.norm) if attack == "random" else None
-            t0 = time.perf_counter()
-            returns, lengths = run_episodes(threat, episodes=cfg.episodes, seed=cfg.seed, attack=fn,
-                                            deterministic=cfg.deterministic,
-                                            progress=progress(attack, cfg.episodes) if progress else None)
-            results[attack] = EpisodeStats(attack, returns, lengths, seconds=time.perf_counter() - t0)
-    finally:
-        threat.close()
+    task = resolve_task(cfg.task)
+    threat = make_threat(cfg.task, cfg.victim, min(cfg.envs, cfg.episodes), eps=cfg.eps, norm=cfg.norm,
+                         deterministic=cfg.deterministic, seed=cfg.seed)
+    attacks = _baseline_attacks(cfg.task, cfg.attacks, cfg.norm)
+    victim = threat.victim.description
+    eps = getattr(threat, "eps", None)
     return {
         "format": "imap-rl/evaluation", "version": 1,
-        "config": {**asdict(cfg), "eps": eps, "attacks": list(cfg.attacks)},
-        "victim": victim.description,
-        "results": {k: {**asdict(v)} for k, v in results.items()},
-        "versions": versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "config": {**asdict(cfg), "eps": eps, "attacks": list(cfg.attacks), "victim": cfg.victim or task.default_victim},
+        "victim": victim, "results": _run_all(threat, attacks, cfg.episodes, cfg.seed, progress),
+        "versions": versions(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
 
 
 def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None, envs: int | None = None,
                        seed: int = 0, progress: Callable[[str, int], Callable[[int], None]] | None = None) -> dict[str, Any]:
-    """The victim of attack config ``cfg`` with no attack, random noise and ``adversary`` (all deterministic)."""
-    from .trainer import build_threat
-
+    """The victim of attack config ``cfg`` under the baselines and ``adversary`` (all deterministic)."""
     episodes = cfg.eval_episodes if episodes is None else episodes
-    threat = build_threat(cfg, min(envs or cfg.eval_envs, max(episodes, 1)))
-    attacks: dict[str, AttackFn | None] = {"none": None, "random": random_attack(cfg.norm),
-                                            "adversary": lambda obs, rngs: adversary.act(obs)}
-    results = {}
-    try:
-        for name, fn in attacks.items():
-            if episodes == 0:
-                break
-            t0 = time.perf_counter()
-            returns, lengths = run_episodes(threat, episodes=episodes, seed=seed, attack=fn,
-                                            progress=progress(name, episodes) if progress else None)
-            results[name] = asdict(EpisodeStats(name, returns, lengths, seconds=time.perf_counter() - t0))
-    finally:
-        threat.close()
-    return {"format": "imap-rl/evaluation", "version": 1, "config": cfg.to_dict(),
-            "eps": threat.eps, "victim": threat.victim.description, "adversary_step": adversary.meta.get("step"),
-            "results": results, "versions": versions(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-
+    task = resolve_task(cfg.task)
+    threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
+                         eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box)
+    attacks = _baseline_attacks(cfg.task, GAME_ATTACKS if task.is_game else ATTACKS, cfg.norm)
+    attacks["adversary"] = lambda obs, rngs: adversary.act(obs)
+    eps = getattr(threat, "eps", None)
+    victim = threat.victim.description
+    results = _run_all(threat, attacks, episodes, seed, progress) if episodes else (threat.close() or {})
+    return {"format": "imap-rl/evaluation", "version": 1, "config": cfg.to_dict(), "eps": eps, "victim": victim,
+            "adversary_step": adversary.meta.get("step"), "results": results, "versions": versions(),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}

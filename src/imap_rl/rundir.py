@@ -101,21 +101,25 @@ class RunDir:
             f.flush()
 
     def truncate_metrics(self, last_update: int, fields: tuple[str, ...]) -> None:
-        """Keep the rows up to ``last_update`` (a torn last line from a kill is dropped)."""
+        """Keep the rows up to ``last_update``; a torn last line from a kill is dropped, and a
+        file written with other columns (an older imap-rl) is rewritten with ``fields``."""
         if not self.metrics_path.exists():
             return
         rows = []
         with self.metrics_path.open(newline="") as f:
-            for r in csv.DictReader(f):
+            reader = csv.DictReader(f)
+            for r in reader:
+                torn = None in r or None in r.values()  # too many or too few cells
                 try:
-                    if None not in r.values() and int(r["update"]) <= last_update and len(r) == len(fields):
-                        rows.append(r)
+                    if torn or int(r["update"]) > last_update:
+                        break
                 except (TypeError, ValueError):
                     break
+                rows.append(r)
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=fields)
         w.writeheader()
-        w.writerows(rows)
+        w.writerows({k: r.get(k, "") for k in fields} for r in rows)
         atomic_write_bytes(self.metrics_path, buf.getvalue().encode())
 
     def read_metrics(self) -> list[dict[str, float]]:

@@ -4,7 +4,7 @@
 (bias reduction, paper §IV-D): a Lagrange multiplier on "this batch's extrinsic return
 must beat the target", ``λ ← max(λ - η·(J_k - J_target), 0)``, ``τ = 1 / (1 + λ)``,
 ``J_target = 1.2·J_{k-1}`` if ``J_{k-1} > 0`` else ``J_{k-1} / 1.2``
-(success tasks: ``min(1.2·J_{k-1}, 1)``).
+(success tasks and games, whose J ≤ 1: capped at 1).
 """
 from __future__ import annotations
 
@@ -28,9 +28,9 @@ class Schedule:
             raise ValueError(f"unknown schedule {self.kind!r}")
 
     def target(self, j_prev: float) -> float:
-        if self.success_task:
-            return min(1.2 * j_prev, 1.0)
-        return 1.2 * j_prev if j_prev > 0 else j_prev / 1.2
+        # demand a 20 % improvement; success rates and game outcomes cannot exceed 1
+        t = 1.2 * j_prev if j_prev > 0 else j_prev / 1.2
+        return min(t, 1.0) if self.success_task else t
 
     def update(self, progress: float, j: float) -> float:
         """τ for the next update, given training progress in [0, 1] and this batch's J_k."""

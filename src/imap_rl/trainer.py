@@ -21,9 +21,9 @@ from .errors import ImapError
 from .ppo import (GaussianPolicy, PPOConfig, ReturnNormalizer, RunningMeanStd, critic, entropy, explained_variance,
                   gae, log_prob, make_adam, minibatches, policy_loss)
 from .schedules import SCHEDULES, Schedule
-from .tasks import get_task
-from .threats import THREATS, SingleAgentThreat, ThreatEnv
-from .victims import load_victim
+from .evaluate import make_threat
+from .tasks import resolve_task
+from .threats import THREATS, SlotThreat, ThreatEnv
 
 
 @dataclass
@@ -32,10 +32,10 @@ class AttackConfig:
 
     task: str = "hopper"
     """Task: hopper, walker2d, halfcheetah, ant."""
-    victim: str = "builtin:hopper"
-    """Victim spec (see `imap-rl evaluate --help`)."""
+    victim: str | None = None
+    """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper)."""
     method: str = "pc"
-    """sa-rl (no bonus) or an IMAP regulariser: sc, pc, r, d."""
+    """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."""
     schedule: str = "const"
     """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
     threat: str = "observation"
@@ -74,8 +74,10 @@ class AttackConfig:
         return self.steps // self.steps_per_update
 
     def validate(self) -> None:
-        if self.method not in METHODS:
-            raise ImapError(f"unknown method '{self.method}'; choose from {', '.join(METHODS)}")
+        task = resolve_task(self.task)
+        methods = (*METHODS, "ap-marl") if task.is_game else METHODS
+        if self.method not in methods:
+            raise ImapError(f"unknown method '{self.method}'; choose from {', '.join(methods)}")
         if self.schedule not in SCHEDULES:
             raise ImapError(f"unknown schedule '{self.schedule}'; choose from {', '.join(SCHEDULES)}")
         if self.threat not in THREATS:
@@ -98,7 +100,6 @@ class AttackConfig:
             raise ImapError("--checkpoint-every must be ≥ 1 and --snapshot-every ≥ 0")
         if self.eval_episodes < 0:
             raise ImapError(f"--eval-episodes must be ≥ 0, got {self.eval_episodes}")
-        get_task(self.task)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -111,16 +112,14 @@ class AttackConfig:
         return cls(**d, ppo=ppo, bonus=bonus)
 
 
-METRIC_FIELDS = ("update", "step", "time_s", "fps", "victim_return", "victim_return_recent", "episode_length",
+METRIC_FIELDS = ("update", "step", "time_s", "fps", "asr", "victim_return", "victim_return_recent", "episode_length",
                  "episodes", "r_ex", "r_in", "tau", "lambda", "loss_pi", "loss_v_ex", "loss_v_in", "loss_mimic",
                  "entropy", "approx_kl", "clipfrac", "ev_ex", "ev_in", "t_collect", "t_bonus", "t_learn")
 
 
-def build_threat(cfg: AttackConfig, n_envs: int) -> SingleAgentThreat:
-    task = get_task(cfg.task)
-    victim = load_victim(cfg.victim, task)
-    return SingleAgentThreat(task, victim, n_envs, kind=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
-                             white_box=cfg.white_box)
+def build_threat(cfg: AttackConfig, n_envs: int) -> SlotThreat:
+    return make_threat(cfg.task, cfg.victim, n_envs, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
+                       white_box=cfg.white_box)
 
 
 class Trainer:
@@ -141,9 +140,10 @@ class Trainer:
         self.victim_rms = RunningMeanStd((threat.victim_obs_dim,))
         self.ret_ex = ReturnNormalizer(threat.num_envs, p.gamma)
         self.ret_in = ReturnNormalizer(threat.num_envs, p.gamma)
+        self.is_game = bool(getattr(threat, "is_game", False))
         self.bonus = IntrinsicBonus(cfg.method, threat.obs_dim, threat.victim_obs_dim, threat.act_dim, cfg.bonus,
-                                    multi_agent=False, hidden=p.hidden, lr=p.lr, max_grad_norm=p.max_grad_norm)
-        self.schedule = Schedule(cfg.schedule, eta=cfg.eta)
+                                    multi_agent=self.is_game, hidden=p.hidden, lr=p.lr, max_grad_norm=p.max_grad_norm)
+        self.schedule = Schedule(cfg.schedule, eta=cfg.eta, success_task=self.is_game)
         self.update_idx = 0
         self.step = 0
         self.elapsed = 0.0
@@ -270,14 +270,21 @@ class Trainer:
         n_steps = batch["r"].size
         self.step += n_steps
         self.update_idx += 1
-        j = float(batch["r"].mean())  # J_k: the adversary's average extrinsic reward of this batch
-        tau_used = self.schedule.tau if self.bonus.active else 0.0
-        self.schedule.update(self.step / self.cfg.steps, j)
-        self.elapsed += t3 - t0
         eps = batch["episodes"]
+        # J_k: the adversary's average extrinsic reward of this batch (games: its mean outcome per finished episode)
+        if self.is_game:
+            j = float(np.mean([e.adversary_return for e in eps])) if eps else float("nan")
+        else:
+            j = float(batch["r"].mean())
+        tau_used = self.schedule.tau if self.bonus.active else 0.0
+        if np.isfinite(j):
+            self.schedule.update(self.step / self.cfg.steps, j)
+        self.elapsed += t3 - t0
         self.recent_returns.extend(e.victim_return for e in eps)
         nan = float("nan")
+        asr = float(np.mean([bool(e.adversary_won) for e in eps])) if eps and self.is_game else nan
         return {"update": self.update_idx, "step": self.step, "time_s": self.elapsed, "fps": n_steps / (t3 - t0),
+                "asr": asr,
                 "victim_return": float(np.mean([e.victim_return for e in eps])) if eps else nan,
                 "victim_return_recent": float(np.mean(self.recent_returns)) if self.recent_returns else nan,
                 "episode_length": float(np.mean([e.length for e in eps])) if eps else nan, "episodes": len(eps),

@@ -1,4 +1,4 @@
-"""Task registry: environment factory, ε, black-box surrogate reward, forward velocity."""
-from .registry import TASKS, Task, get_task
+"""Task registry: environment factory, ε, black-box surrogate reward, forward velocity; games."""
+from .registry import GAME_TASKS, TASKS, GameTask, Task, get_task, resolve_task
 
-__all__ = ["TASKS", "Task", "get_task"]
+__all__ = ["GAME_TASKS", "TASKS", "GameTask", "Task", "get_task", "resolve_task"]

@@ -43,6 +43,8 @@ class Task:
     alive_coef: float
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     max_episode_steps: int = 1000
+    default_victim: str = ""
+    is_game = False
 
     def make_env(self, render_mode: str | None = None) -> gym.Env:
         with warnings.catch_warnings():
@@ -62,16 +64,56 @@ class Task:
 
 
 TASKS: dict[str, Task] = {t.name: t for t in [
-    Task("hopper", "Hopper-v4", 11, 3, eps=0.075, vel_coef=-0.1, alive_coef=-1.0),
-    Task("walker2d", "Walker2d-v4", 17, 6, eps=0.05, vel_coef=-0.1, alive_coef=-1.0),
-    Task("halfcheetah", "HalfCheetah-v4", 17, 6, eps=0.15, vel_coef=-1.0, alive_coef=0.0),
-    Task("ant", "Ant-v4", 111, 8, eps=0.15, vel_coef=-1.0, alive_coef=0.0, env_kwargs={"use_contact_forces": True}),
+    Task("hopper", "Hopper-v4", 11, 3, eps=0.075, vel_coef=-0.1, alive_coef=-1.0, default_victim="builtin:hopper"),
+    Task("walker2d", "Walker2d-v4", 17, 6, eps=0.05, vel_coef=-0.1, alive_coef=-1.0, default_victim="zoo:PPO/walker2d"),
+    Task("halfcheetah", "HalfCheetah-v4", 17, 6, eps=0.15, vel_coef=-1.0, alive_coef=0.0,
+         default_victim="zoo:PPO/halfcheetah"),
+    Task("ant", "Ant-v4", 111, 8, eps=0.15, vel_coef=-1.0, alive_coef=0.0, env_kwargs={"use_contact_forces": True},
+         default_victim="zoo:PPO/ant"),
 ]}
 
 
-def get_task(name: str) -> Task:
+@dataclass(frozen=True)
+class GameTask:
+    """A two-player game seen from the victim: the adversary controls the opponent."""
+
+    name: str
+    obs_dim: int
+    act_dim: int
+    is_game = True
+    eps = None
+
+    @property
+    def game(self) -> Any:
+        from ..games import GAMES
+
+        return GAMES[self.name]
+
+    @property
+    def default_victim(self) -> str:
+        return self.game.victim
+
+
+GAME_TASKS: dict[str, GameTask] = {t.name: t for t in [
+    GameTask("you-shall-not-pass", 380, 17), GameTask("kick-and-defend", 384, 17)]}
+_GAME_SPELLINGS = {"youshallnotpass": "you-shall-not-pass", "ysnp": "you-shall-not-pass",
+                   "kickanddefend": "kick-and-defend", "kad": "kick-and-defend"}
+
+
+def _key(name: str) -> str:
     key = name.lower().replace("-", "").replace("_", "")
-    key = {"walker": "walker2d", "cheetah": "halfcheetah"}.get(key, key)
+    return {"walker": "walker2d", "cheetah": "halfcheetah"}.get(key, key)
+
+
+def get_task(name: str) -> Task:
+    """A single-agent task by name."""
+    key = _key(name)
     if key not in TASKS:
-        raise ImapError(f"unknown task '{name}'; choose from {', '.join(TASKS)}")
+        raise ImapError(f"unknown task '{name}'; choose from {', '.join([*TASKS, *GAME_TASKS])}")
     return TASKS[key]
+
+
+def resolve_task(name: str) -> Task | GameTask:
+    """A single-agent task or a game by name."""
+    game = _GAME_SPELLINGS.get(_key(name))
+    return GAME_TASKS[game] if game else get_task(name)

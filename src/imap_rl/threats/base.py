@@ -3,6 +3,10 @@
 The trainer only knows :class:`ThreatEnv`; the observation and action perturbations
 (single agent) and the adversarial opponent (two-player games) all implement it, so one
 PPO trainer and one evaluation loop serve every threat model.
+
+:class:`SlotThreat` implements the auto-resetting ``step`` on top of two slot-level
+primitives (``reset_slot``, ``step_slots``) that a concrete threat provides; evaluation
+uses the same primitives to run seeded episodes.
 """
 from __future__ import annotations
 
@@ -22,7 +26,9 @@ class EpisodeRecord:
     adversary_return: float
     """Sum of the adversary's extrinsic reward."""
     success: bool | None = None
-    """Victim success where the task defines it (adversary wins = not success in games)."""
+    """Victim success where defined (games: the victim won)."""
+    adversary_won: bool | None = None
+    """Games: the adversary won (ASR counts these)."""
 
 
 @dataclass
@@ -42,6 +48,20 @@ class StepBatch:
     episodes: list[EpisodeRecord] = field(default_factory=list)
 
 
+@dataclass
+class SlotStep:
+    """Result of stepping some slots: arrays over all n slots (stale where not stepped)."""
+
+    obs: np.ndarray  # adversary observations after the step
+    victim_obs: np.ndarray
+    reward: np.ndarray  # adversary extrinsic reward
+    victim_reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    victim_won: np.ndarray  # games; False elsewhere
+    adversary_won: np.ndarray
+
+
 class ThreatEnv(Protocol):
     num_envs: int
     obs_dim: int
@@ -55,3 +75,65 @@ class ThreatEnv(Protocol):
         """Apply adversary actions in [-1, 1]^act_dim; finished episodes restart automatically."""
 
     def close(self) -> None: ...
+
+
+class SlotThreat:
+    """Auto-resetting vector env built from ``reset_slot`` and ``step_slots`` of a subclass."""
+
+    num_envs: int
+    obs_dim: int
+    victim_obs_dim: int
+    is_game: bool = False
+
+    def _init_slots(self, n: int) -> None:
+        self.num_envs = n
+        self._obs = np.zeros((n, self.obs_dim), np.float32)
+        self._vobs = np.zeros((n, self.victim_obs_dim), np.float32)
+        self._vstart = np.zeros_like(self._vobs)
+        self._ep = np.zeros((3, n))  # victim return, adversary return, length
+
+    def reset_slot(self, j: int, seed: int | None) -> None:
+        """Start a new episode in slot ``j`` (seeded if given); fills ``_obs[j]`` and ``_vobs[j]``."""
+        raise NotImplementedError
+
+    def step_slots(self, actions: np.ndarray, active: np.ndarray) -> SlotStep:
+        raise NotImplementedError
+
+    @property
+    def victim(self):  # noqa: ANN201 - set by subclasses
+        return self._victim
+
+    @property
+    def obs(self) -> np.ndarray:
+        """Current adversary observations of all slots."""
+        return self._obs
+
+    def begin_episodes(self, mask: np.ndarray) -> None:
+        """Bookkeeping after ``reset_slot`` for the slots in ``mask`` (victim recurrent state, s_0)."""
+        self._vstart[mask] = self._vobs[mask]
+        self._ep[:, mask] = 0
+        self._victim.reset(mask)
+
+    def reset(self, seed: int) -> np.ndarray:
+        for j in range(self.num_envs):
+            self.reset_slot(j, seed + j)
+        self.begin_episodes(np.ones(self.num_envs, bool))
+        return self._obs.copy()
+
+    def step(self, actions: np.ndarray) -> StepBatch:
+        out = self.step_slots(actions, np.ones(self.num_envs, bool))
+        self._ep += np.stack([out.victim_reward, out.reward, np.ones(self.num_envs)])
+        batch = StepBatch(obs=out.obs.copy(), next_obs=out.obs.copy(), victim_next_obs=out.victim_obs.copy(),
+                          victim_start_obs=self._vstart.copy(), reward=out.reward.astype(np.float32),
+                          terminated=out.terminated.copy(), truncated=out.truncated.copy())
+        done = out.terminated | out.truncated
+        if done.any():
+            for j in np.flatnonzero(done):
+                batch.episodes.append(EpisodeRecord(
+                    float(self._ep[0, j]), int(self._ep[2, j]), float(self._ep[1, j]),
+                    success=bool(out.victim_won[j]) if self.is_game else None,
+                    adversary_won=bool(out.adversary_won[j]) if self.is_game else None))
+                self.reset_slot(j, None)
+            self.begin_episodes(done)
+            batch.obs = self._obs.copy()
+        return batch

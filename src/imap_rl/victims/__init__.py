@@ -20,7 +20,7 @@ import importlib
 from pathlib import Path
 
 from ..errors import ImapError
-from ..tasks import Task
+from ..tasks import GameTask, Task
 from .base import MlpVictim, ObsNormalizer, Victim
 from .scripted import CallableVictim
 
@@ -49,7 +49,7 @@ def _read(path: str) -> bytes:
     return p.read_bytes()
 
 
-def load_victim(spec: str, task: Task | None = None, *, zoo_dir: Path | None = None) -> Victim:
+def load_victim(spec: str, task: Task | GameTask | None = None, *, zoo_dir: Path | None = None) -> Victim:
     """Resolve a victim spec (see module doc) and check it fits ``task``."""
     scheme, sep, rest = spec.partition(":")
     if not sep:
@@ -107,7 +107,7 @@ def load_victim(spec: str, task: Task | None = None, *, zoo_dir: Path | None = N
     return victim
 
 
-def _load_python(target: str, task: Task) -> Victim:
+def _load_python(target: str, task: Task | GameTask) -> Victim:
     module_name, _, attr = target.partition(":")
     if not attr:
         raise ImapError(f"py victim '{target}' must be MODULE:ATTR")
