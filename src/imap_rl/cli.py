@@ -56,9 +56,9 @@ def _slug(s: str) -> str:
 @app.command()
 @user_errors
 def evaluate(
-    task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant."),
-    victim: str = typer.Option("builtin:hopper", help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR."),
-    attack: list[str] = typer.Option(["none", "random"], help="Attacks to evaluate (repeatable): none, random."),
+    task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
+    victim: Optional[str] = typer.Option(None, help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."),
+    attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent). Default: all."),
     episodes: int = typer.Option(50, help="Episodes per attack; episode i is reset with seed+i."),
     envs: int = typer.Option(8, help="Environments stepped side by side."),
     seed: int = typer.Option(0, help="Base seed."),
@@ -80,7 +80,11 @@ def evaluate(
     if adversary is not None:
         return _evaluate_adversary(adversary, episodes, envs, seed, out)
 
-    cfg = EvaluateConfig(task=task, victim=victim, attacks=tuple(attack), episodes=episodes, envs=envs, seed=seed,
+    from .evaluate import ATTACKS, GAME_ATTACKS
+    from .tasks import resolve_task
+
+    attacks = tuple(attack) if attack else (GAME_ATTACKS if resolve_task(task).is_game else ATTACKS)
+    cfg = EvaluateConfig(task=task, victim=victim, attacks=attacks, episodes=episodes, envs=envs, seed=seed,
                          eps=eps, norm=norm, deterministic=not stochastic)  # type: ignore[arg-type]
     cfg.validate()
     with _progress() as bar:
@@ -90,9 +94,9 @@ def evaluate(
 
         result = run(cfg, progress)
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
-    console.print(_results_table(f"{result['config']['task']} · {result['victim']} · ε={result['config']['eps']} ({norm})",
-                                 result["results"], clean))
-    _write(out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{_slug(task)}-{_slug(victim)}.json", result)
+    eps = f" · ε={result['config']['eps']} ({norm})" if result["config"]["eps"] is not None else ""
+    console.print(_results_table(f"{result['config']['task']} · {result['victim']}{eps}", result["results"], clean))
+    _write(out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{_slug(task)}-{_slug(cfg.victim or 'default')}.json", result)
 
 
 def _write(path: Path, result: dict[str, Any]) -> None:
@@ -119,18 +123,25 @@ def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Op
 
         result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed, progress=progress)
     clean = result["results"]["none"]["summary"]["mean"]
-    console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule} · ε={result['eps']}",
-                                 result["results"], clean))
+    console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}", result["results"], clean))
     run_path = file.parent
     _write(out or run_path / f"evaluation-{time.strftime('%Y%m%d-%H%M%S')}.json", result)
 
 
 def _results_table(title: str, results: dict[str, Any], clean: float | None = None) -> Table:
     table = Table(title=title)
-    for col in ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean"):
-        table.add_column(col, justify="left" if col == "attack" else "right")
+    game = any("asr" in r["summary"] for r in results.values())
+    cols = ("opponent", "episodes", "ASR", "95 % CI", "victim wins", "draws", "mean length") if game else \
+        ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean")
+    for col in cols:
+        table.add_column(col, justify="left" if col in ("attack", "opponent") else "right")
     for name, r in results.items():
         s = r["summary"]
+        if game:
+            lo, hi = s["asr_ci95"]
+            table.add_row(name, str(s["episodes"]), f"{100 * s['asr']:.1f} %", f"{100 * lo:.1f}–{100 * hi:.1f} %",
+                          f"{100 * s['victim_win_rate']:.1f} %", f"{100 * s['draw_rate']:.1f} %", f"{s['mean_length']:.1f}")
+            continue
         rel = f"{100 * s['mean'] / clean:.0f} %" if clean else ""
         table.add_row(name, str(s["episodes"]), f"{s['mean']:.1f}", f"{s['std']:.1f}", f"{s['min']:.1f}",
                       f"{s['max']:.1f}", f"{s['mean_length']:.1f}", rel)
@@ -140,9 +151,9 @@ def _results_table(title: str, results: dict[str, Any], clean: float | None = No
 @app.command()
 @user_errors
 def attack(
-    task: str = typer.Option(AttackConfig.task, help="Task: hopper, walker2d, halfcheetah, ant."),
-    victim: str = typer.Option(AttackConfig.victim, help="Victim spec (see `imap-rl evaluate --help`)."),
-    method: str = typer.Option(AttackConfig.method, help="sa-rl (no bonus) or an IMAP regulariser: sc, pc, r, d."),
+    task: str = typer.Option(AttackConfig.task, help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
+    victim: Optional[str] = typer.Option(None, help="Victim spec (see `imap-rl evaluate --help`; default: the task's)."),
+    method: str = typer.Option(AttackConfig.method, help="sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."),
     schedule: str = typer.Option(AttackConfig.schedule, help="Temperature of the intrinsic stream: const, linear, exp, br."),
     steps: int = typer.Option(AttackConfig.steps, help="Adversary environment steps (the paper uses 5000000)."),
     seed: int = typer.Option(AttackConfig.seed, help="Seed of networks, sampling and resets."),
@@ -157,6 +168,7 @@ def attack(
     eta: float = typer.Option(AttackConfig.eta, help="BR step size η."),
     pc_capacity: int = typer.Option(BonusConfig.pc_capacity, help="PC history cap (states)."),
     sc_recent: int = typer.Option(BonusConfig.sc_recent, help="SC recent-state FIFO size."),
+    xi: float = typer.Option(BonusConfig.xi, help="Games: weight ξ of the victim's state in SC/PC."),
     white_box: bool = typer.Option(False, "--white-box", help="Reward = -victim reward (NOT black-box; for comparison)."),
     eval_episodes: int = typer.Option(AttackConfig.eval_episodes, help="Deterministic episodes of the final evaluation."),
     checkpoint_every: int = typer.Option(AttackConfig.checkpoint_every, help="Updates between resumable checkpoints."),
@@ -174,20 +186,21 @@ def attack(
                            white_box=white_box, eval_episodes=eval_episodes, checkpoint_every=checkpoint_every,
                            snapshot_every=snapshot_every,
                            ppo=PPOConfig(minibatch=minibatch, epochs=epochs, lr=lr),
-                           bonus=BonusConfig(pc_capacity=pc_capacity, sc_recent=sc_recent))
+                           bonus=BonusConfig(pc_capacity=pc_capacity, sc_recent=sc_recent, xi=xi))
         cfg.validate()
     with _progress() as bar:
         state: dict[str, Any] = {}
 
         def on_start(run: Any, c: AttackConfig, step: int) -> None:
             err_console.print(f"run directory: {run.path}")
-            state["tid"] = bar.add_task(f"{c.method}/{c.schedule} vs {c.victim}", total=c.updates * c.steps_per_update,
-                                        completed=step, info="")
+            state["name"] = f"{c.method}/{c.schedule} vs {c.victim or c.task}"
+            state["tid"] = bar.add_task(state["name"], total=c.updates * c.steps_per_update, completed=step)
 
         def on_update(row: dict[str, float], c: AttackConfig) -> None:
+            score = f"ASR {100 * row['asr']:.0f} %" if row["asr"] == row["asr"] else \
+                f"victim return {row['victim_return_recent']:.0f}"
             bar.update(state["tid"], completed=row["step"],
-                       description=f"{c.method}/{c.schedule} vs {c.victim} · {row['fps']:.0f} steps/s · "
-                                   f"victim return {row['victim_return_recent']:.0f} · τ {row['tau']:.2f}")
+                       description=f"{state['name']} · {row['fps']:.0f} steps/s · {score} · τ {row['tau']:.2f}")
 
         def eval_progress(name: str, total: int) -> Callable[[int], None]:
             tid = bar.add_task(f"evaluate · {name}", total=total)
@@ -197,8 +210,9 @@ def attack(
                                  on_start=on_start)
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     c = result["config"]
-    console.print(_results_table(f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']} · "
-                                 f"ε={result['eps']} ({c['norm']}, {c['threat']})", result["results"], clean))
+    where = f" · ε={result['eps']} ({c['norm']}, {c['threat']})" if result["eps"] is not None else ""
+    console.print(_results_table(f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']}{where}",
+                                 result["results"], clean))
     console.print(f"run directory: {run.path}")
 
 

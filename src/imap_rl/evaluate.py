@@ -152,11 +152,11 @@ def run_episodes(threat: SlotThreat, *, episodes: int, seed: int, attack: Attack
                         a_won.tolist() if game else None, seconds=time.perf_counter() - t0)
 
 
-def random_attack(norm: Norm) -> Attack:
+def random_attack(norm: Norm, dim: int) -> Attack:
     """Uniform samples from the unit ball every step (scaled by ε, or to the control range, by the threat)."""
 
     def fn(obs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
-        return np.stack([random_direction(g, (obs.shape[1],), norm) for g in rngs[:len(obs)]]).astype(np.float32)
+        return np.stack([random_direction(g, (dim,), norm) for g in rngs[:len(obs)]]).astype(np.float32)
 
     return fn
 
@@ -201,13 +201,13 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
                              victim_deterministic=deterministic, victim_rng=rng)
 
 
-def _baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm) -> dict[str, Attack | None]:
+def _baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim: int) -> dict[str, Attack | None]:
     out: dict[str, Attack | None] = {}
     for name in names:
         if name == "none":
             out[name] = None
         elif name == "random":
-            out[name] = random_attack(norm)
+            out[name] = random_attack(norm, act_dim)
         else:  # zoo opponent of a game
             from .games.base import CTRL_LIMIT
             from .victims import load_victim
@@ -237,7 +237,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int],
     task = resolve_task(cfg.task)
     threat = make_threat(cfg.task, cfg.victim, min(cfg.envs, cfg.episodes), eps=cfg.eps, norm=cfg.norm,
                          deterministic=cfg.deterministic, seed=cfg.seed)
-    attacks = _baseline_attacks(cfg.task, cfg.attacks, cfg.norm)
+    attacks = _baseline_attacks(cfg.task, cfg.attacks, cfg.norm, threat.act_dim)
     victim = threat.victim.description
     eps = getattr(threat, "eps", None)
     return {
@@ -255,7 +255,7 @@ def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None,
     task = resolve_task(cfg.task)
     threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
                          eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box)
-    attacks = _baseline_attacks(cfg.task, GAME_ATTACKS if task.is_game else ATTACKS, cfg.norm)
+    attacks = _baseline_attacks(cfg.task, GAME_ATTACKS if task.is_game else ATTACKS, cfg.norm, threat.act_dim)
     attacks["adversary"] = lambda obs, rngs: adversary.act(obs)
     eps = getattr(threat, "eps", None)
     victim = threat.victim.description
