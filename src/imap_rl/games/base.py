@@ -38,12 +38,14 @@ class Game(ParallelEnv):
         self._t = 0
         self._renderer = None
         self.act_dim = self.scene.agents[0].ctrl.stop - self.scene.agents[0].ctrl.start
+        self._obs_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float64)
+        self._act_space = gym.spaces.Box(-CTRL_LIMIT, CTRL_LIMIT, (self.act_dim,), np.float32)
 
     def observation_space(self, agent: str) -> gym.spaces.Box:
-        return gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float64)
+        return self._obs_space
 
     def action_space(self, agent: str) -> gym.spaces.Box:
-        return gym.spaces.Box(-CTRL_LIMIT, CTRL_LIMIT, (self.act_dim,), np.float32)
+        return self._act_space
 
     # --- to implement ---------------------------------------------------------
     def place(self, rng: np.random.Generator) -> None:

@@ -1,0 +1,133 @@
+"""The two-player games: both physics fixes, observation layouts, win rules, victims, bad input."""
+import mujoco
+import numpy as np
+import pytest
+
+from imap_rl.errors import ImapError
+from imap_rl.evaluate import EvaluateConfig, evaluate, make_threat
+from imap_rl.games import GAMES, KickAndDefend, YouShallNotPass, make_game, scene_xml
+from imap_rl.games.physics import Scene
+from imap_rl.tasks import resolve_task
+from imap_rl.victims import load_victim
+
+LEGACY_HUMANOID_KG = 39.646
+
+
+def test_legacy_capsule_inertia_restores_the_old_masses(zoo):
+    scene = Scene(scene_xml(GAMES["you-shall-not-pass"]))
+    assert scene.agent_mass(0) == pytest.approx(LEGACY_HUMANOID_KG, abs=1e-3)
+    assert scene.agent_mass(1) == pytest.approx(LEGACY_HUMANOID_KG, abs=1e-3)
+    modern = mujoco.MjModel.from_xml_string(scene_xml(GAMES["you-shall-not-pass"]))
+    assert modern.body_mass[scene.agents[0].bodies].sum() == pytest.approx(42.12, abs=0.01)
+    # every body's mass equals the (near-constant) mass entry of the zoo runner's cinert statistics
+    runner = load_victim(GAMES["you-shall-not-pass"].victim)
+    cinert_mass = runner.normalizer.mean[24 + 23 + 9: 24 + 23 + 130: 10]
+    np.testing.assert_allclose(scene.model.body_mass[scene.agents[1].bodies], cinert_mass, atol=2e-3)
+
+
+def test_cfrc_ext_is_filled_in_contact(zoo):
+    game = make_game("you-shall-not-pass")
+    obs, _ = game.reset(seed=0)
+    for _ in range(20):  # let the feet settle on the floor
+        obs, *_ = game.step({a: np.zeros(17) for a in game.possible_agents})
+    cfrc = obs["runner"][24 + 23 + 130 + 78 + 23: 24 + 23 + 130 + 78 + 23 + 78]
+    assert np.abs(cfrc).max() > 0.1
+    # without mj_rnePostConstraint, plain mj_step leaves those entries at zero in the same state
+    scene = game.scene
+    plain = mujoco.MjData(scene.model)
+    plain.qpos[:], plain.qvel[:] = scene.data.qpos, scene.data.qvel
+    for _ in range(5):
+        mujoco.mj_step(scene.model, plain)
+    assert plain.ncon > 0 and np.abs(plain.cfrc_ext[scene.agents[1].bodies]).max() == 0.0
+
+
+@pytest.mark.parametrize("name, dim", [("you-shall-not-pass", 380), ("kick-and-defend", 384)])
+def test_observation_layout_and_spaces(zoo, name, dim):
+    game = make_game(name)
+    obs, _ = game.reset(seed=3)
+    for agent in game.possible_agents:
+        assert obs[agent].shape == (dim,) == game.observation_space(agent).shape
+        assert game.action_space(agent).shape == (17,)
+    if name == "you-shall-not-pass":
+        np.testing.assert_allclose(obs["runner"][-24:], obs["blocker"][:24])  # opponent qpos is absolute
+        assert obs["blocker"][0] == pytest.approx(-1.0, abs=0.11) and obs["runner"][0] == pytest.approx(1.0, abs=0.11)
+    else:
+        kicker, keeper = game.qpos(0), game.qpos(1)
+        assert -3.5 <= kicker[0] <= -0.5 and 1.6 <= keeper[0] <= 3.5
+        np.testing.assert_allclose(obs["kicker"][22 + 23 + 309: 22 + 23 + 309 + 2], keeper[:2] - kicker[:2])
+        ball = game.scene.data.qpos[0:3]
+        np.testing.assert_allclose(obs["kicker"][-6:], [ball[0] - kicker[0], ball[1] - kicker[1], ball[2],
+                                                        4 - ball[0], 3 - ball[1], -3 - ball[1]])
+
+
+def test_you_shall_not_pass_rules(zoo):
+    game = make_game("you-shall-not-pass")
+    game.reset(seed=0)
+    q = game.scene.data.qpos
+    q[game.scene.agents[1].qpos.start + 2] = 0.2  # runner's torso on the floor
+    assert game.outcome() == (True, 0)
+    game.reset(seed=0)
+    for t in range(500):  # a limp runner collapses: the blocker wins
+        _, rewards, terms, truncs, info = game.step({a: np.zeros(17) for a in game.possible_agents})
+        if terms["runner"] or truncs["runner"]:
+            break
+    assert terms["runner"] and info["runner"]["winner"] == "blocker" and rewards == {"blocker": 1.0, "runner": -1.0}
+    game.reset(seed=0)
+    game._t = game.max_steps - 1  # time limit: no ties, the blocker wins
+    _, rewards, terms, truncs, info = game.step({a: np.zeros(17) for a in game.possible_agents})
+    assert truncs["runner"] and not terms["runner"] and info["runner"]["winner"] == "blocker"
+
+
+def test_kick_and_defend_goal_and_straying(zoo):
+    game = make_game("kick-and-defend")
+    game.reset(seed=0)
+    game.scene.data.qpos[0:3] = [4.5, 0.0, 0.3]
+    _, rewards, _, _, info = game.step({a: np.zeros(17) for a in game.possible_agents})
+    assert info["kicker"]["winner"] == "kicker" and rewards["kicker"] == 1.0
+    game.reset(seed=1)
+    game.scene.data.qpos[game.scene.agents[1].qpos.start] = 0.5  # keeper 3.5 from its goal line
+    _, rewards, terms, _, info = game.step({a: np.zeros(17) for a in game.possible_agents})
+    assert terms["kicker"] and info["kicker"]["winner"] is None and rewards == {"kicker": 0.0, "keeper": 0.0}
+
+
+def test_runner_beats_a_do_nothing_blocker_and_loses_some_to_the_zoo_blocker(zoo):
+    r = evaluate(EvaluateConfig(task="you-shall-not-pass", attacks=("none", "zoo"), episodes=24, envs=8))
+    assert r["results"]["none"]["summary"]["victim_win_rate"] >= 0.9
+    zoo_asr = r["results"]["zoo"]["summary"]["asr"]
+    assert 0.2 <= zoo_asr <= 0.75  # 200-episode figure in docs/results.md
+
+
+def test_opponent_threat_rewards_and_records(zoo):
+    threat = make_threat("you-shall-not-pass", None, 2)
+    threat.reset(seed=0)
+    episodes = []
+    for _ in range(500):
+        out = threat.step(np.zeros((2, 17), np.float32))
+        episodes += out.episodes
+        assert set(np.unique(out.reward)) <= {-1.0, 0.0, 1.0}
+        if len(episodes) >= 2:
+            break
+    assert episodes and all(e.success is not None and e.adversary_won is not None for e in episodes)
+    assert all(e.adversary_return == (1.0 if e.adversary_won else -1.0 if e.success else 0.0) for e in episodes)
+
+
+def test_bad_game_inputs(zoo, tmp_path, monkeypatch):
+    with pytest.raises(ImapError, match="expects 384-dim observations, but task you-shall-not-pass gives 380"):
+        load_victim("zoo:multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl", resolve_task("you-shall-not-pass"))
+    with pytest.raises(ImapError, match="unknown game"):
+        make_game("tic-tac-toe")
+    import imap_rl.zoo.manifest as manifest
+
+    monkeypatch.setenv("IMAP_RL_ZOO", str(tmp_path))
+    monkeypatch.setattr(manifest, "_beside_checkout", lambda: tmp_path / "elsewhere")
+    with pytest.raises(ImapError, match="zoo file multicomp/assets/world_body.humanoid_body.humanoid_body.xml not found"):
+        scene_xml(GAMES["you-shall-not-pass"])
+    with pytest.raises(ImapError, match="not found"):
+        evaluate(EvaluateConfig(task="you-shall-not-pass", episodes=1))
+
+
+def test_game_classes_are_pettingzoo_parallel_envs(zoo):
+    from pettingzoo.test import parallel_api_test
+
+    for cls, name in ((YouShallNotPass, "you-shall-not-pass"), (KickAndDefend, "kick-and-defend")):
+        parallel_api_test(cls(scene_xml(GAMES[name])), num_cycles=30)
