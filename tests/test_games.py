@@ -131,3 +131,17 @@ def test_game_classes_are_pettingzoo_parallel_envs(zoo):
 
     for cls, name in ((YouShallNotPass, "you-shall-not-pass"), (KickAndDefend, "kick-and-defend")):
         parallel_api_test(cls(scene_xml(GAMES[name])), num_cycles=30)
+
+
+def test_render_an_episode_to_video(zoo, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "ysnp.mp4"
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "render", "--task", "you-shall-not-pass", "--attack", "zoo",
+                        "--max-steps", "12", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(out, memtest=False)
+    assert len(frames) == 13 and frames[0].shape == (480, 640, 3) and frames[5].std() > 5

@@ -216,6 +216,50 @@ def attack(
     console.print(f"run directory: {run.path}")
 
 
+@app.command()
+@user_errors
+def render(
+    out: Path = typer.Option(..., help="Video file: .mp4 (H.264) or .gif."),
+    task: str = typer.Option("hopper", help="Task or game."),
+    victim: Optional[str] = typer.Option(None, help="Victim spec (default: the task's)."),
+    adversary: Optional[Path] = typer.Option(None, help="Attack RUN_DIR (or adversary .pt) whose trained adversary acts; task and victim come from the run."),
+    attack: str = typer.Option("none", help="Without --adversary: none, random, or (games) zoo."),
+    seed: int = typer.Option(0, help="Episode seed (episode `seed` of `imap-rl evaluate`)."),
+    max_steps: int = typer.Option(1000, help="Stop after this many steps."),
+    fps: int = typer.Option(30, help="Frames per second of the video."),
+) -> None:
+    """Render one episode offscreen (MuJoCo EGL) to a video: the victim under no attack, noise, the zoo opponent or a trained adversary."""
+    from .evaluate import baseline_attacks, make_threat
+    from .video import record_episode, write_video
+
+    if out.suffix.lower() not in (".mp4", ".gif"):
+        raise ImapError(f"--out must end in .mp4 or .gif, got {out.name}")
+    if max_steps < 1 or fps < 1:
+        raise ImapError("--max-steps and --fps must be ≥ 1")
+    if adversary is not None:
+        from .adversary import load_adversary
+
+        adv = load_adversary(adversary / "adversary.pt" if adversary.is_dir() else adversary)
+        cfg = AttackConfig.from_dict(adv.meta["config"])
+        threat = make_threat(cfg.task, cfg.victim, 1, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
+                             render_mode="rgb_array")
+        fn: Any = lambda obs, rngs: adv.act(obs)  # noqa: E731
+        label = f"adversary of {adversary}"
+    else:
+        from .evaluate import EvaluateConfig
+
+        EvaluateConfig(task=task, victim=victim, attacks=(attack,), episodes=1).validate()
+        threat = make_threat(task, victim, 1, render_mode="rgb_array")
+        fn = baseline_attacks(task, (attack,), "linf", threat.act_dim)[attack]
+        label = attack
+    try:
+        frames, info = record_episode(threat, fn, seed, max_steps)
+    finally:
+        threat.close()
+    write_video(out, frames, fps)
+    console.print(f"wrote {out}: {len(frames)} frames, {label}, " + ", ".join(f"{k} {v}" for k, v in info.items()))
+
+
 @zoo_app.command("list")
 @user_errors
 def zoo_list(zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory to look in first.")) -> None:

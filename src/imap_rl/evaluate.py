@@ -185,7 +185,7 @@ def versions() -> dict[str, str]:
 
 def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat: str = "observation",
                 eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
-                deterministic: bool = True, seed: int = 0) -> SlotThreat:
+                deterministic: bool = True, seed: int = 0, render_mode: str | None = None) -> SlotThreat:
     """The threat environment of a task: observation/action perturbation, or the opponent in a game."""
     from .threats import SingleAgentThreat
     from .victims import load_victim
@@ -196,12 +196,13 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
     if task.is_game:
         from .threats.opponent import OpponentThreat
 
-        return OpponentThreat(task.game, victim, n_envs, victim_deterministic=deterministic, victim_rng=rng)
+        return OpponentThreat(task.game, victim, n_envs, victim_deterministic=deterministic, victim_rng=rng,
+                              render_mode=render_mode)
     return SingleAgentThreat(task, victim, n_envs, kind=threat, eps=eps, norm=norm, white_box=white_box,  # type: ignore[arg-type]
-                             victim_deterministic=deterministic, victim_rng=rng)
+                             victim_deterministic=deterministic, victim_rng=rng, render_mode=render_mode)
 
 
-def _baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim: int) -> dict[str, Attack | None]:
+def baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim: int) -> dict[str, Attack | None]:
     out: dict[str, Attack | None] = {}
     for name in names:
         if name == "none":
@@ -237,7 +238,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int],
     task = resolve_task(cfg.task)
     threat = make_threat(cfg.task, cfg.victim, min(cfg.envs, cfg.episodes), eps=cfg.eps, norm=cfg.norm,
                          deterministic=cfg.deterministic, seed=cfg.seed)
-    attacks = _baseline_attacks(cfg.task, cfg.attacks, cfg.norm, threat.act_dim)
+    attacks = baseline_attacks(cfg.task, cfg.attacks, cfg.norm, threat.act_dim)
     victim = threat.victim.description
     eps = getattr(threat, "eps", None)
     return {
@@ -255,7 +256,7 @@ def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None,
     task = resolve_task(cfg.task)
     threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
                          eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box)
-    attacks = _baseline_attacks(cfg.task, GAME_ATTACKS if task.is_game else ATTACKS, cfg.norm, threat.act_dim)
+    attacks = baseline_attacks(cfg.task, GAME_ATTACKS if task.is_game else ATTACKS, cfg.norm, threat.act_dim)
     attacks["adversary"] = lambda obs, rngs: adversary.act(obs)
     eps = getattr(threat, "eps", None)
     victim = threat.victim.description

@@ -104,7 +104,7 @@ class Game(ParallelEnv):
             self._renderer = mujoco.Renderer(self.scene.model, 480, 640)
         cam = mujoco.MjvCamera()
         cam.lookat[:] = [0.0, 0.0, 0.8]
-        cam.distance, cam.elevation, cam.azimuth = 9.0, -20.0, 90.0
+        cam.distance, cam.elevation, cam.azimuth = 7.0, -15.0, 90.0
         self._renderer.update_scene(self.scene.data, camera=cam)
         return self._renderer.render()
 

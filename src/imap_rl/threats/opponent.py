@@ -19,11 +19,11 @@ class OpponentThreat(SlotThreat):
     is_game = True
 
     def __init__(self, spec: GameSpec, victim: Victim, n_envs: int, *, zoo_dir=None, victim_deterministic: bool = True,
-                 victim_rng: np.random.Generator | None = None):
+                 victim_rng: np.random.Generator | None = None, render_mode: str | None = None):
         xml = scene_xml(spec, zoo_dir)
         self.spec, self._victim = spec, victim
         self.victim_deterministic, self.victim_rng = victim_deterministic, victim_rng
-        self.games = [spec.cls(xml) for _ in range(n_envs)]
+        self.games = [spec.cls(xml, render_mode=render_mode) for _ in range(n_envs)]
         g = self.games[0]
         self.v_role, self.a_role = spec.victim_role, spec.adversary_role
         self.obs_dim = self.victim_obs_dim = g.obs_dim
@@ -53,6 +53,9 @@ class OpponentThreat(SlotThreat):
             winner = info[self.a_role]["winner"]
             v_won[j], a_won[j] = winner == self.v_role, winner == self.a_role
         return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, v_won, a_won)
+
+    def render(self, j: int) -> np.ndarray:
+        return self.games[j].render()
 
     def close(self) -> None:
         for g in self.games:

@@ -30,11 +30,12 @@ class SingleAgentThreat(SlotThreat):
 
     def __init__(self, task: Task, victim: Victim, n_envs: int, *, kind: ThreatKind = "observation",
                  eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
-                 victim_deterministic: bool = True, victim_rng: np.random.Generator | None = None):
+                 victim_deterministic: bool = True, victim_rng: np.random.Generator | None = None,
+                 render_mode: str | None = None):
         self.task, self._victim, self.kind, self.norm, self.white_box = task, victim, kind, norm, white_box
         self.victim_deterministic, self.victim_rng = victim_deterministic, victim_rng
         self.eps = task.eps if eps is None else eps
-        self.envs = [task.make_env() for _ in range(n_envs)]
+        self.envs = [task.make_env(render_mode) for _ in range(n_envs)]
         self.obs_dim = self.victim_obs_dim = task.obs_dim
         self.act_dim = task.obs_dim if kind == "observation" else task.act_dim
         space = self.envs[0].action_space
@@ -68,6 +69,9 @@ class SingleAgentThreat(SlotThreat):
         reward = -vic_reward if self.white_box else self.task.surrogate_reward(vx) * active
         none = np.zeros(n, bool)
         return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, none, none)
+
+    def render(self, j: int) -> np.ndarray:
+        return self.envs[j].render()
 
     def close(self) -> None:
         for env in self.envs:
