@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ImapError
-from .base import MlpVictim, ObsNormalizer, sigmoid
+from .base import LstmState, Normalized, MlpVictim, ObsNormalizer, sample_actions, sigmoid
 from .safe_pickle import RNG_MODULES, ForbiddenGlobal, Inert, pickle_module
 
 #: Dead modules whose classes the checkpoints pickle; they load as inert records.
@@ -59,7 +59,7 @@ def _np(t: Any) -> np.ndarray:
 
 
 @dataclass
-class LstmVictim:
+class LstmVictim(Normalized):
     """ATLA LSTM policy: x -> linear embedding -> LSTM (torch gates i, f, g, o) -> linear mean."""
 
     w_embed: np.ndarray
@@ -78,39 +78,17 @@ class LstmVictim:
     def __post_init__(self) -> None:
         self.obs_dim = self.w_embed.shape[1]
         self.act_dim = self.w_out.shape[0]
-        self.hidden = self.w_hh.shape[1]
-        self._h = np.zeros((0, self.hidden), np.float32)
-        self._c = np.zeros((0, self.hidden), np.float32)
-
-    @property
-    def obs_clip(self) -> float:
-        return self.normalizer.clip
-
-    def reset(self, done: np.ndarray) -> None:
-        done = np.asarray(done, bool)
-        if self._h.shape[0] != done.shape[0]:
-            self._h = np.zeros((done.shape[0], self.hidden), np.float32)
-            self._c = np.zeros_like(self._h)
-        self._h[done] = 0.0
-        self._c[done] = 0.0
-
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
-        return self.normalizer(obs)
+        self.state = LstmState(self.w_hh.shape[1])
 
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
-        x = np.asarray(nobs, np.float32)
-        if self._h.shape[0] != x.shape[0]:
-            self.reset(np.ones(x.shape[0], bool))
+        x, s = np.asarray(nobs, np.float32), self.state
+        s.ensure(x.shape[0])
         e = x @ self.w_embed.T + self.b_embed
-        gates = e @ self.w_ih.T + self._h @ self.w_hh.T + self.b_lstm
-        i, f, g, o = np.split(gates, 4, axis=1)
-        self._c = sigmoid(f) * self._c + sigmoid(i) * np.tanh(g)
-        self._h = sigmoid(o) * np.tanh(self._c)
-        a = self._h @ self.w_out.T + self.b_out
-        if not deterministic:
-            rng = rng if rng is not None else np.random.default_rng()
-            a = a + np.exp(self.log_std) * rng.standard_normal(a.shape).astype(np.float32)
-        return a
+        gates = e @ self.w_ih.T + s.h @ self.w_hh.T + self.b_lstm
+        i, f, g, o = np.split(gates, 4, axis=1)  # torch gate order
+        s.c = sigmoid(f) * s.c + sigmoid(i) * np.tanh(g)
+        s.h = sigmoid(o) * np.tanh(s.c)
+        return sample_actions(s.h @ self.w_out.T + self.b_out, self.log_std, deterministic, rng)
 
 
 def victim_from_checkpoint(ckpt: dict[str, Any], description: str) -> MlpVictim | LstmVictim:

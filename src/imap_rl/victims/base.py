@@ -60,11 +60,29 @@ class ObsNormalizer:
         return cls(np.zeros(dim), np.ones(dim), clip)
 
 
+class Normalized:
+    """Mixin: a victim whose inputs go through its ``normalizer`` (and whose recurrent ``state``, if any, resets)."""
+
+    normalizer: ObsNormalizer
+
+    @property
+    def obs_clip(self) -> float:
+        return self.normalizer.clip
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        return self.normalizer(obs)
+
+    def reset(self, done: np.ndarray) -> None:
+        state = getattr(self, "state", None)
+        if state is not None:
+            state.reset(done)
+
+
 _ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 
 
 @dataclass
-class MlpVictim:
+class MlpVictim(Normalized):
     """A Gaussian MLP policy evaluated in numpy float32 (fastest for 64x64 nets on CPU).
 
     ``weights[i]`` has shape ``(out, in)``; the hidden layers use ``activation`` and the
@@ -95,18 +113,8 @@ class MlpVictim:
         self.act_dim = self._wt[-1].shape[1]
         if self.normalizer.mean.shape != (self.obs_dim,):
             raise ValueError(f"normaliser has {self.normalizer.mean.shape[0]} dims, network expects {self.obs_dim}")
-        self._std = np.exp(np.asarray(self.log_std, dtype=np.float32)).reshape(self.act_dim)
+        self._log_std = np.asarray(self.log_std, dtype=np.float32).reshape(self.act_dim)
         self._act_fn = _ACTIVATIONS[self.activation]
-
-    @property
-    def obs_clip(self) -> float:
-        return self.normalizer.clip
-
-    def reset(self, done: np.ndarray) -> None:  # stateless
-        return None
-
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
-        return self.normalizer(obs)
 
     def mean_action(self, nobs: np.ndarray) -> np.ndarray:
         x = np.asarray(nobs, dtype=np.float32)
@@ -115,10 +123,7 @@ class MlpVictim:
         return x @ self._wt[-1] + self._b[-1]
 
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
-        a = self.mean_action(nobs)
-        if not deterministic:
-            rng = rng if rng is not None else np.random.default_rng()
-            a = a + self._std * rng.standard_normal(a.shape).astype(np.float32)
+        a = sample_actions(self.mean_action(nobs), self._log_std, deterministic, rng)
         if self.action_low is not None:
             a = np.clip(a, self.action_low, self.action_high)
         return a
@@ -126,3 +131,34 @@ class MlpVictim:
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (np.tanh(0.5 * x) + 1.0)
+
+
+def sample_actions(mean: np.ndarray, log_std: np.ndarray, deterministic: bool,
+                   rng: np.random.Generator | None) -> np.ndarray:
+    """The mean action, or a Gaussian sample around it with state-independent std."""
+    if deterministic:
+        return mean
+    rng = rng if rng is not None else np.random.default_rng()
+    return mean + np.exp(log_std).astype(np.float32) * rng.standard_normal(mean.shape).astype(np.float32)
+
+
+class LstmState:
+    """The (h, c) state of a batch of LSTM cells; rows restart from zero at episode starts."""
+
+    def __init__(self, units: int):
+        self.units = units
+        self.h = np.zeros((0, units), np.float32)
+        self.c = np.zeros_like(self.h)
+
+    def reset(self, done: np.ndarray) -> None:
+        done = np.asarray(done, bool)
+        if self.h.shape[0] != done.shape[0]:
+            self.h = np.zeros((done.shape[0], self.units), np.float32)
+            self.c = np.zeros_like(self.h)
+        self.h[done] = 0.0
+        self.c[done] = 0.0
+
+    def ensure(self, n: int) -> None:
+        """Start fresh if the batch size changed (a victim used without reset)."""
+        if self.h.shape[0] != n:
+            self.reset(np.ones(n, bool))

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ImapError
-from .base import ObsNormalizer, sigmoid
+from .base import LstmState, Normalized, ObsNormalizer, sample_actions, sigmoid
 from .safe_pickle import restricted_loads
 
 Layout = Literal["mlp", "lstm"]
@@ -54,7 +54,7 @@ def infer_layout(size: int, act_dims: tuple[int, ...] = (17, 8)) -> tuple[Layout
 
 
 @dataclass
-class GymCompeteVictim:
+class GymCompeteVictim(Normalized):
     """A gym_compete policy (MLP or LSTM) acting on a batch of environments, in float32."""
 
     layout: Layout
@@ -69,45 +69,25 @@ class GymCompeteVictim:
     def __post_init__(self) -> None:
         self.obs_dim = self.params[0].shape[0]
         self.act_dim = self.params[-1].shape[0]
-        self._h = np.zeros((0, LSTM_UNITS), np.float32)
-        self._c = np.zeros_like(self._h)
-
-    @property
-    def obs_clip(self) -> float:
-        return self.normalizer.clip
-
-    def reset(self, done: np.ndarray) -> None:
-        done = np.asarray(done, bool)
-        if self._h.shape[0] != done.shape[0]:
-            self._h = np.zeros((done.shape[0], LSTM_UNITS), np.float32)
-            self._c = np.zeros_like(self._h)
-        self._h[done] = 0.0
-        self._c[done] = 0.0
-
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
-        return self.normalizer(obs)
+        self.state = LstmState(LSTM_UNITS)
 
     def mean_action(self, nobs: np.ndarray) -> np.ndarray:
         x = np.asarray(nobs, np.float32)
         if self.layout == "mlp":
             w0, b0, w1, b1, w2, b2 = self.params
             return np.tanh(np.tanh(x @ w0 + b0) @ w1 + b1) @ w2 + b2
-        if self._h.shape[0] != x.shape[0]:
-            self.reset(np.ones(x.shape[0], bool))
+        s = self.state
+        s.ensure(x.shape[0])
         we, be, kernel, bias, wo, bo = self.params
         e = np.maximum(x @ we + be, 0.0)
-        gates = np.concatenate([e, self._h], axis=1) @ kernel + bias
-        i, j, f, o = np.split(gates, 4, axis=1)
-        self._c = self._c * sigmoid(f + 1.0) + sigmoid(i) * np.tanh(j)
-        self._h = np.tanh(self._c) * sigmoid(o)
-        return self._h @ wo + bo
+        gates = np.concatenate([e, s.h], axis=1) @ kernel + bias
+        i, j, f, o = np.split(gates, 4, axis=1)  # TF BasicLSTMCell order, forget bias +1
+        s.c = s.c * sigmoid(f + 1.0) + sigmoid(i) * np.tanh(j)
+        s.h = np.tanh(s.c) * sigmoid(o)
+        return s.h @ wo + bo
 
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
-        a = self.mean_action(nobs)
-        if not deterministic:
-            rng = rng if rng is not None else np.random.default_rng()
-            a = a + np.exp(self.log_std) * rng.standard_normal(a.shape).astype(np.float32)
-        return a
+        return sample_actions(self.mean_action(nobs), self.log_std, deterministic, rng)
 
 
 def unpickle_parameters(data: bytes) -> np.ndarray:
