@@ -56,7 +56,7 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
 
 def table(grid: str) -> None:
     rows = []
-    for name, args in GRIDS[grid]:
+    for name, _ in GRIDS[grid]:
         path = RUNS / grid / name / "evaluation.json"
         if not path.exists():
             continue

@@ -61,7 +61,7 @@ def test_episode_seeds_and_noise_streams_do_not_depend_on_envs():
     for envs in (1, 3):
         first_inputs = []
 
-        def record(obs, rngs, fn=random_attack("linf", 11)):
+        def record(obs, rngs, fn=random_attack("linf", 11), first_inputs=first_inputs):
             a = fn(obs, rngs)
             first_inputs.append(np.concatenate([obs, a], axis=1))
             return a

@@ -67,7 +67,7 @@ def test_you_shall_not_pass_rules(zoo):
     q[game.scene.agents[1].qpos.start + 2] = 0.2  # runner's torso on the floor
     assert game.outcome() == (True, 0)
     game.reset(seed=0)
-    for t in range(500):  # a limp runner collapses: the blocker wins
+    for _ in range(500):  # a limp runner collapses: the blocker wins
         _, rewards, terms, truncs, info = game.step({a: np.zeros(17) for a in game.possible_agents})
         if terms["runner"] or truncs["runner"]:
             break

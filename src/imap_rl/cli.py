@@ -6,7 +6,6 @@ and exits with code 2, and nothing is written.
 from __future__ import annotations
 
 import functools
-import json
 import re
 import sys
 import time
