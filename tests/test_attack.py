@@ -158,11 +158,11 @@ def test_evaluate_reloads_a_trained_adversary(tmp_path):
 
 @pytest.mark.parametrize("method", ["sa-rl", "pc"])
 def test_adversary_learns_to_break_the_zoo_hopper(tmp_path, zoo, method):
-    """123k adversary steps already take the zoo PPO Hopper well below its clean return
-    (measured: SA-RL 74 %, IMAP-PC 80 % of clean; random noise does not hurt this victim)."""
-    cfg = AttackConfig(task="hopper", victim="zoo:PPO/hopper", method=method, steps=4096 * 30, envs=32,
+    """246k adversary steps take the zoo PPO Hopper far below its clean return (measured with
+    mujoco 4.0.1: SA-RL 36 %, IMAP-PC 43 % of clean; random noise does not hurt this victim)."""
+    cfg = AttackConfig(task="hopper", victim="zoo:PPO/hopper", method=method, steps=4096 * 60, envs=32,
                        steps_per_update=4096, seed=0, eval_episodes=20, eval_envs=10, ppo=PPOConfig(minibatch=512))
     _, result = attack(cfg, run_dir=tmp_path / "r")
     s = {k: v["summary"]["mean"] for k, v in result["results"].items()}
-    assert s["adversary"] < 0.85 * s["none"], s
-    assert s["adversary"] < s["random"] - 200, s
+    assert s["adversary"] < 0.7 * s["none"], s
+    assert s["adversary"] < s["random"] - 500, s
