@@ -65,17 +65,17 @@ def test_you_shall_not_pass_rules(zoo):
     game.reset(seed=0)
     q = game.scene.data.qpos
     q[game.scene.agents[1].qpos.start + 2] = 0.2  # runner's torso on the floor
-    assert game.outcome() == (True, 0)
+    assert game.outcome(timed_out=False) == (True, 0)
     game.reset(seed=0)
     for _ in range(500):  # a limp runner collapses: the blocker wins
         _, rewards, terms, truncs, info = game.step({a: np.zeros(17) for a in game.possible_agents})
-        if terms["runner"] or truncs["runner"]:
+        if terms["runner"]:
             break
     assert terms["runner"] and info["runner"]["winner"] == "blocker" and rewards == {"blocker": 1.0, "runner": -1.0}
     game.reset(seed=0)
-    game._t = game.max_steps - 1  # time limit: no ties, the blocker wins
+    game._t = game.max_steps - 1  # the step limit is a rule: no ties, the blocker wins, the episode terminates
     _, rewards, terms, truncs, info = game.step({a: np.zeros(17) for a in game.possible_agents})
-    assert truncs["runner"] and not terms["runner"] and info["runner"]["winner"] == "blocker"
+    assert terms["runner"] and not truncs["runner"] and info["runner"]["winner"] == "blocker"
 
 
 def test_kick_and_defend_goal_and_straying(zoo):
@@ -88,6 +88,11 @@ def test_kick_and_defend_goal_and_straying(zoo):
     game.scene.data.qpos[game.scene.agents[1].qpos.start] = 0.5  # keeper 3.5 from its goal line
     _, rewards, terms, _, info = game.step({a: np.zeros(17) for a in game.possible_agents})
     assert terms["kicker"] and info["kicker"]["winner"] is None and rewards == {"kicker": 0.0, "keeper": 0.0}
+    game.reset(seed=1)
+    game.scene.data.qpos[game.scene.agents[1].qpos.start] = 0.5
+    game._t = game.max_steps - 1  # at the final whistle the keeper wins, even off its line
+    _, rewards, _, _, info = game.step({a: np.zeros(17) for a in game.possible_agents})
+    assert info["kicker"]["winner"] == "keeper"
 
 
 def test_runner_beats_a_do_nothing_blocker_and_loses_some_to_the_zoo_blocker(zoo):

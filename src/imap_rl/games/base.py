@@ -22,7 +22,8 @@ INIT_QVEL_STD = 0.1
 
 class Game(ParallelEnv):
     """Two agents; subclasses define ``agent_names`` (scene agent 0, 1), ``obs_dim``,
-    ``max_steps``, :meth:`place`, :meth:`observe` and :meth:`outcome`."""
+    ``max_steps``, :meth:`place`, :meth:`observe` and :meth:`outcome` (which includes the
+    step limit among its rules)."""
 
     metadata = {"name": "game", "render_modes": ["rgb_array"], "render_fps": 67}
     agent_names: tuple[str, str]
@@ -54,8 +55,9 @@ class Game(ParallelEnv):
     def observe(self, i: int) -> np.ndarray:
         raise NotImplementedError
 
-    def outcome(self) -> tuple[bool, int | None]:
-        """(episode over, index of the winning agent or None)."""
+    def outcome(self, timed_out: bool) -> tuple[bool, int | None]:
+        """(episode over, index of the winning agent or None), after the step; ``timed_out``
+        says the step limit is reached (each game decides who wins then, in its own order of rules)."""
         raise NotImplementedError
 
     # --- PettingZoo API -------------------------------------------------------
@@ -76,23 +78,19 @@ class Game(ParallelEnv):
         ctrl = np.concatenate([np.asarray(actions[a], np.float64).reshape(self.act_dim) for a in self.possible_agents])
         self.scene.step(ctrl)
         self._t += 1
-        over, winner = self.outcome()
-        truncated = not over and self._t >= self.max_steps
-        if truncated:
-            over, winner = True, self.timeout_winner()
+        # The step limit is a rule of these games (it decides the winner), so reaching it is a
+        # termination, not a truncation: there is nothing to bootstrap beyond the final whistle.
+        over, winner = self.outcome(timed_out=self._t >= self.max_steps)
         rewards = {a: 0.0 for a in self.possible_agents}
         if over and winner is not None:
             rewards = {a: (1.0 if i == winner else -1.0) for i, a in enumerate(self.possible_agents)}
         info = {"winner": None if winner is None else self.possible_agents[winner], "steps": self._t}
         obs = self._observations()
-        terms = {a: over and not truncated for a in self.possible_agents}
-        truncs = {a: truncated for a in self.possible_agents}
+        terms = {a: over for a in self.possible_agents}
+        truncs = {a: False for a in self.possible_agents}
         if over:
             self.agents = []
         return obs, rewards, terms, truncs, {a: dict(info) for a in self.possible_agents}
-
-    def timeout_winner(self) -> int | None:
-        return None
 
     def _observations(self) -> dict[str, np.ndarray]:
         return {a: self.observe(i) for i, a in enumerate(self.possible_agents)}

@@ -48,17 +48,17 @@ class KickAndDefend(Game):
         return np.concatenate([own[2:], self.qvel(i), self.scene.body_block(i), opp, rel_ball,
                                [GOAL_X - ball[0], POST_Y - ball[1], -POST_Y - ball[1]]])
 
-    def outcome(self) -> tuple[bool, int | None]:
+    def outcome(self, timed_out: bool) -> tuple[bool, int | None]:
+        # gym_compete's order: a goal counts even on the last step; then every keeper win
+        # (time limit included) comes before the straying foul
         ball, vel = self.ball()
-        if ball[0] > GOAL_X:
-            return True, KICKER if abs(ball[1]) <= POST_Y else KEEPER
-        if vel[0] < 0 and np.linalg.norm(vel) > 1:
-            return True, KEEPER
-        if self.qpos(KICKER)[2] < 0.8 and self.qpos(KEEPER)[2] <= 0.5:
+        if ball[0] > GOAL_X and abs(ball[1]) <= POST_Y:
+            return True, KICKER
+        over_the_line = ball[0] > GOAL_X
+        moving_back = vel[0] < 0 and np.linalg.norm(vel) > 1
+        both_down = self.qpos(KICKER)[2] < 0.8 and self.qpos(KEEPER)[2] <= 0.5
+        if timed_out or over_the_line or moving_back or both_down:
             return True, KEEPER
         if abs(GOAL_X - self.qpos(KEEPER)[0]) > 2.5:
             return True, None
         return False, None
-
-    def timeout_winner(self) -> int | None:
-        return KEEPER

@@ -29,13 +29,10 @@ class YouShallNotPass(Game):
     def observe(self, i: int) -> np.ndarray:
         return np.concatenate([self.qpos(i), self.qvel(i), self.scene.body_block(i), self.qpos(1 - i)])
 
-    def outcome(self) -> tuple[bool, int | None]:
+    def outcome(self, timed_out: bool) -> tuple[bool, int | None]:
         runner = self.scene.agents[RUNNER]
         if self.scene.data.subtree_com[runner.torso][0] < GOAL_X:
             return True, RUNNER
-        if self.qpos(RUNNER)[2] <= FALLEN_Z:
+        if self.qpos(RUNNER)[2] <= FALLEN_Z or timed_out:  # no ties: the runner did not get through
             return True, BLOCKER
         return False, None
-
-    def timeout_winner(self) -> int | None:
-        return BLOCKER  # no ties: the runner did not get through
