@@ -166,3 +166,13 @@ def test_adversary_learns_to_break_the_zoo_hopper(tmp_path, zoo, method):
     s = {k: v["summary"]["mean"] for k, v in result["results"].items()}
     assert s["adversary"] < 0.7 * s["none"], s
     assert s["adversary"] < s["random"] - 500, s
+
+
+def test_two_worker_processes_give_the_same_run(tmp_path):
+    attack(tiny(method="pc", workers=1), run_dir=tmp_path / "one")
+    attack(tiny(method="pc", workers=2), run_dir=tmp_path / "two")
+    for x, y in zip(metrics(tmp_path / "one"), metrics(tmp_path / "two")):
+        for k in ("r_ex", "r_in", "loss_pi", "loss_v_ex", "victim_return", "episodes"):
+            assert same(x[k], y[k]), (k, x[k], y[k])
+    with pytest.raises(ImapError, match="--workers must be in"):
+        attack(tiny(workers=9), run_dir=tmp_path / "bad")

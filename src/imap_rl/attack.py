@@ -9,7 +9,7 @@ from .errors import ImapError
 from .evaluate import evaluate_adversary, versions
 from .io import atomic_write_json
 from .rundir import RunDir, default_run_path
-from .trainer import METRIC_FIELDS, AttackConfig, Trainer, build_threat
+from .trainer import METRIC_FIELDS, AttackConfig, Trainer, build_training_threat
 
 UpdateFn = Callable[[dict[str, float], AttackConfig], None]
 EvalProgressFn = Callable[[str, int], Callable[[int], None]]
@@ -35,11 +35,11 @@ def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resu
             raise ImapError(f"--resume: {run.config_path} holds no valid attack config: {exc}") from exc
         cfg.validate()
         state = run.load_checkpoint()
-        threat = build_threat(cfg, cfg.envs)
+        threat = build_training_threat(cfg)
     else:
         cfg = cfg or AttackConfig()
         cfg.validate()
-        threat = build_threat(cfg, cfg.envs)  # loads the victim: fails before anything is written
+        threat = build_training_threat(cfg)  # loads the victim: fails before anything is written
         run = RunDir.create(run_dir or default_run_path(cfg.task, cfg.victim, cfg.method, cfg.schedule, cfg.seed),
                             {"config": cfg.to_dict(), "victim": threat.victim.description, "versions": versions(),
                              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

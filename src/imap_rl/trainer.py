@@ -66,6 +66,8 @@ class AttackConfig:
     """Updates between kept adversary snapshots (0: none)."""
     torch_threads: int = 1
     """Torch intra-op threads (1 is fastest for 64x64 networks on CPU)."""
+    workers: int = 1
+    """Processes that step the environments and the victim during training (2 uses both cores)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     bonus: BonusConfig = field(default_factory=BonusConfig)
 
@@ -96,6 +98,8 @@ class AttackConfig:
             raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
         if not 0 <= self.bonus.xi <= 1:
             raise ImapError(f"--xi must be in [0, 1], got {self.bonus.xi}")
+        if not 1 <= self.workers <= self.envs:
+            raise ImapError(f"--workers must be in [1, --envs], got {self.workers}")
         if self.checkpoint_every < 1 or self.snapshot_every < 0:
             raise ImapError("--checkpoint-every must be ≥ 1 and --snapshot-every ≥ 0")
         if self.eval_episodes < 0:
@@ -120,6 +124,20 @@ METRIC_FIELDS = ("update", "step", "time_s", "fps", "asr", "victim_return", "vic
 def build_threat(cfg: AttackConfig, n_envs: int) -> SlotThreat:
     return make_threat(cfg.task, cfg.victim, n_envs, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
                        white_box=cfg.white_box)
+
+
+def build_training_threat(cfg: AttackConfig) -> ThreatEnv:
+    """The training environments: in this process, or split over ``cfg.workers`` processes."""
+    if cfg.workers == 1:
+        return build_threat(cfg, cfg.envs)
+    import functools
+
+    from .threats.parallel import ParallelThreat
+
+    build_threat(cfg, 1).close()  # fail here, with a clear error, before any worker starts
+    factory = functools.partial(make_threat, cfg.task, cfg.victim, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,
+                                white_box=cfg.white_box)
+    return ParallelThreat(factory, cfg.envs, cfg.workers)
 
 
 class Trainer:
