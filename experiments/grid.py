@@ -38,6 +38,13 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
                                   "--seed", "0", "--steps", str(STEPS)])
         for m, s in (("sc", "const"), ("r", "const"), ("d", "const"), ("pc", "br"))
     ],
+    # issue 5: YouShallNotPass, AP-MARL vs IMAP-PC+BR, 3M steps, 2 seeds
+    "ysnp": [
+        (f"ysnp-{m}{'-br' if m == 'pc' else ''}-s{seed}",
+         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "br" if m == "pc" else "const",
+          "--seed", str(seed), "--steps", str(3_000_000), "--eval-episodes", "200"])
+        for seed in (0, 1) for m in ("ap-marl", "pc")
+    ],
 }
 
 
@@ -64,16 +71,19 @@ def table(grid: str) -> None:
         c = ev["config"]
         s = {k: v["summary"] for k, v in ev["results"].items()}
         metrics = (RUNS / grid / name / "metrics.csv").read_text().splitlines()
-        rows.append({"name": name, "task": c["task"], "victim": c["victim"], "method": c["method"],
+        rows.append({"name": name, "task": c["task"], "victim": c["victim"] or ev["victim"], "method": c["method"],
                      "schedule": c["schedule"], "seed": c["seed"], "steps": c["steps"],
                      "clean": s["none"]["mean"], "random": s["random"]["mean"], "adversary": s["adversary"]["mean"],
                      "adversary_std": s["adversary"]["std"], "episodes": s["adversary"]["episodes"],
+                     "asr": {k: v.get("asr") for k, v in s.items()}, "asr_ci95": s["adversary"].get("asr_ci95"),
                      "train_minutes": float(metrics[-1].split(",")[2]) / 60 if len(metrics) > 1 else float("nan")})
     out = ROOT / grid
     out.mkdir(exist_ok=True)
     tmp = out / ".results.json.tmp"
     tmp.write_text(json.dumps(rows, indent=2) + "\n")
     tmp.replace(out / "results.json")
+    if rows and rows[0]["asr"]["adversary"] is not None:
+        return _game_table(grid, rows, out)
     lines = [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
              f"Victim returns under attack, {rows[0]['episodes'] if rows else '?'} deterministic episodes each "
              "(episode i reset with seed i); clean and random rows from the same evaluation.", "",
@@ -92,6 +102,23 @@ def table(grid: str) -> None:
                   "| victim | method | seeds | adversary / clean |", "|---|---|---|---|"]
         for (v, m, sch), fr in sorted(by.items()):
             lines.append(f"| {v} | {m}{'' if sch == 'const' else '+' + sch} | {len(fr)} | {100 * np.mean(fr):.0f} % |")
+    tmp = out / ".results.md.tmp"
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(out / "results.md")
+
+
+def _game_table(grid: str, rows: list[dict], out: Path) -> None:
+    lines = [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
+             f"ASR = adversary wins / episodes over {rows[0]['episodes']} episodes (Wilson 95 % interval); "
+             "baselines from the same evaluation: do-nothing, random and the zoo opponent.", "",
+             "| run | method | seed | steps | ASR do-nothing | ASR random | ASR zoo | ASR adversary | 95 % CI | train min |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        a, lo_hi = r["asr"], r["asr_ci95"]
+        meth = r["method"] + ("" if r["schedule"] == "const" else f"+{r['schedule']}")
+        lines.append(f"| {r['name']} | {meth} | {r['seed']} | {r['steps']:,} | {100 * a['none']:.1f} % | "
+                     f"{100 * a['random']:.1f} % | {100 * a['zoo']:.1f} % | {100 * a['adversary']:.1f} % | "
+                     f"{100 * lo_hi[0]:.1f}–{100 * lo_hi[1]:.1f} % | {r['train_minutes']:.0f} |")
     tmp = out / ".results.md.tmp"
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(out / "results.md")
