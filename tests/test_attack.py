@@ -96,6 +96,7 @@ def test_resume_rejects_foreign_and_unreadable_dirs(tmp_path):
         attack(resume=foreign)
     assert sorted(p.name for p in foreign.iterdir()) == ["config.json"]
     run, _ = attack(tiny(), run_dir=tmp_path / "ok")
+    (run.path / "evaluation.json").unlink()  # as if killed before the end
     before = {p.name: p.stat().st_mtime_ns for p in run.path.iterdir()}
     (run.path / "checkpoint.pt").write_bytes(b"garbage")
     with pytest.raises(ImapError, match="checkpoint .* is unreadable"):

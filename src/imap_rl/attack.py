@@ -1,6 +1,7 @@
 """``imap-rl attack`` as a library call: train an adversary in a run directory, then evaluate it."""
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -34,6 +35,8 @@ def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resu
         except (KeyError, TypeError) as exc:
             raise ImapError(f"--resume: {run.config_path} holds no valid attack config: {exc}") from exc
         cfg.validate()
+        if run.evaluation_path.exists():  # already finished: nothing to train or evaluate
+            return run, json.loads(run.evaluation_path.read_text())
         state = run.load_checkpoint()
         threat = build_training_threat(cfg)
     else:
@@ -55,10 +58,6 @@ def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resu
             _train(trainer, run, cfg, on_update)
     finally:
         threat.close()
-    if run.evaluation_path.exists() and resume is not None:
-        import json
-
-        return run, json.loads(run.evaluation_path.read_text())
     result = evaluate_adversary(cfg, trainer.adversary(), progress=eval_progress)
     result["run_dir"] = str(run.path)
     atomic_write_json(run.evaluation_path, result)
