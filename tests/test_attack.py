@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imap_rl.attack import attack
@@ -177,3 +178,19 @@ def test_two_worker_processes_give_the_same_run(tmp_path):
             assert same(x[k], y[k]), (k, x[k], y[k])
     with pytest.raises(ImapError, match="--workers must be in"):
         attack(tiny(workers=9), run_dir=tmp_path / "bad")
+
+
+def test_adversary_env_passes_gymnasium_checker_and_trains_with_sb3():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3 import PPO
+
+    from imap_rl.evaluate import make_threat
+    from imap_rl.threats.gym_adapter import AdversaryEnv
+
+    env = AdversaryEnv(lambda: make_threat("hopper", None, 1))
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    _, r, *_ = env.step(np.zeros(11, np.float32))
+    assert obs.shape == (11,) and r == pytest.approx(-1.0, abs=0.5)  # surrogate reward -0.1 vx - 1
+    PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0).learn(128)
+    env.close()
