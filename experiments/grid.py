@@ -48,16 +48,39 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
 }
 
 
+def _claim(lock: Path) -> bool:
+    """Take a run for this process (several grid processes may share a grid)."""
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        try:
+            os.kill(int(lock.read_text() or 0), 0)
+            return False  # its owner is alive
+        except (ProcessLookupError, ValueError):
+            lock.unlink(missing_ok=True)  # stale: the owner died (e.g. the session ended)
+            return _claim(lock)
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    return True
+
+
 def run_one(grid: str, name: str, args: list[str]) -> str:
     run_dir = RUNS / grid / name
     if (run_dir / "evaluation.json").exists():
         return f"{name}: done before"
-    cmd = ["--resume", str(run_dir)] if (run_dir / "config.json").exists() else [*args, "--run-dir", str(run_dir)]
     log = RUNS / grid / f"{name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
+    lock = RUNS / grid / f"{name}.lock"
+    if not _claim(lock):
+        return f"{name}: running in another grid process"
+    cmd = ["--resume", str(run_dir)] if (run_dir / "config.json").exists() else [*args, "--run-dir", str(run_dir)]
     env = {**os.environ, "IMAP_RL_FAISS_THREADS": "1"}  # two runs share the two cores
-    with log.open("a") as f:
-        rc = subprocess.call([sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f, stderr=subprocess.STDOUT, env=env)
+    try:
+        with log.open("a") as f:
+            rc = subprocess.call([sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f, stderr=subprocess.STDOUT,
+                                 env=env)
+    finally:
+        lock.unlink(missing_ok=True)
     return f"{name}: exit {rc}"
 
 
