@@ -6,7 +6,6 @@ and exits with code 2, and nothing is written.
 from __future__ import annotations
 
 import functools
-import re
 import sys
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ from rich.table import Table
 from .bonuses import BonusConfig
 from .errors import ImapError
 from .ppo import PPOConfig
+from .rundir import slug
 from .trainer import AttackConfig
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -46,10 +46,6 @@ def user_errors(fn: F) -> F:
 def _progress() -> Progress:
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                     TimeRemainingColumn(), console=err_console, transient=False, disable=not err_console.is_terminal)
-
-
-def _slug(s: str) -> str:
-    return re.sub(r"[^A-Za-z0-9.-]+", "-", s).strip("-")[:60]
 
 
 @app.command()
@@ -95,7 +91,7 @@ def evaluate(
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     eps = f" · ε={result['config']['eps']} ({norm})" if result["config"]["eps"] is not None else ""
     console.print(_results_table(f"{result['config']['task']} · {result['victim']}{eps}", result["results"], clean))
-    _write(out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{_slug(task)}-{_slug(cfg.victim or 'default')}.json", result)
+    _write(out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{slug(task)}-{slug(cfg.victim or 'default')}.json", result)
 
 
 def _write(path: Path, result: dict[str, Any]) -> None:

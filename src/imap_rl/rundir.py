@@ -129,8 +129,12 @@ class RunDir:
             return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]
 
 
-def default_run_path(task: str, victim: str, method: str, schedule: str, seed: int) -> Path:
+def slug(text: str) -> str:
+    """A file-name-safe form of a task or victim spec."""
     import re
 
-    slug = re.sub(r"[^A-Za-z0-9.-]+", "-", victim).strip("-")
-    return Path("runs") / "attack" / f"{time.strftime('%Y%m%d-%H%M%S')}-{task}-{slug}-{method}-{schedule}-s{seed}"
+    return re.sub(r"[^A-Za-z0-9.-]+", "-", text).strip("-")[:60]
+
+
+def default_run_path(task: str, victim: str | None, method: str, schedule: str, seed: int) -> Path:
+    return Path("runs") / "attack" / f"{time.strftime('%Y%m%d-%H%M%S')}-{task}-{slug(victim or 'default')}-{method}-{schedule}-s{seed}"
