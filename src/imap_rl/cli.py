@@ -43,6 +43,16 @@ def user_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def _episode_bars(bar: Progress, prefix: str) -> Callable[[str, int], Callable[[int], None]]:
+    """A progress callback for the evaluation loops: one bar per attack, advanced per episode."""
+
+    def start(name: str, total: int) -> Callable[[int], None]:
+        tid = bar.add_task(f"{prefix} · {name}", total=total)
+        return lambda k: bar.advance(tid, k)
+
+    return start
+
+
 def _progress() -> Progress:
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                     TimeRemainingColumn(), console=err_console, transient=False, disable=not err_console.is_terminal)
@@ -83,11 +93,7 @@ def evaluate(
                          eps=eps, norm=norm, deterministic=not stochastic)  # type: ignore[arg-type]
     cfg.validate()
     with _progress() as bar:
-        def progress(name: str, total: int) -> Callable[[int], None]:
-            tid = bar.add_task(f"{task} · {victim} · {name}", total=total)
-            return lambda k: bar.advance(tid, k)
-
-        result = run(cfg, progress)
+        result = run(cfg, _episode_bars(bar, f"{task} · {victim or 'default victim'}"))
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     eps = f" · ε={result['config']['eps']} ({norm})" if result["config"]["eps"] is not None else ""
     console.print(_results_table(f"{result['config']['task']} · {result['victim']}{eps}", result["results"], clean))
@@ -112,11 +118,8 @@ def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Op
     cfg = AttackConfig.from_dict(adv.meta["config"])
     cfg.validate()
     with _progress() as bar:
-        def progress(name: str, total: int) -> Callable[[int], None]:
-            tid = bar.add_task(f"evaluate · {name}", total=total)
-            return lambda k: bar.advance(tid, k)
-
-        result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed, progress=progress)
+        result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed,
+                                    progress=_episode_bars(bar, "evaluate"))
     clean = result["results"]["none"]["summary"]["mean"]
     console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}", result["results"], clean))
     run_path = file.parent
@@ -198,12 +201,8 @@ def attack(
             bar.update(state["tid"], completed=row["step"],
                        description=f"{state['name']} · {row['fps']:.0f} steps/s · {score} · τ {row['tau']:.2f}")
 
-        def eval_progress(name: str, total: int) -> Callable[[int], None]:
-            tid = bar.add_task(f"evaluate · {name}", total=total)
-            return lambda k: bar.advance(tid, k)
-
-        run, result = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update, eval_progress=eval_progress,
-                                 on_start=on_start)
+        run, result = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update,
+                                 eval_progress=_episode_bars(bar, "evaluate"), on_start=on_start)
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     c = result["config"]
     where = f" · ε={result['eps']} ({c['norm']}, {c['threat']})" if result["eps"] is not None else ""
