@@ -107,11 +107,10 @@ def table(grid: str) -> None:
     tmp.replace(out / "results.json")
     if rows and rows[0]["asr"]["adversary"] is not None:
         return _game_table(grid, rows, out)
-    lines = [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
-             f"Victim returns under attack, {rows[0]['episodes'] if rows else '?'} deterministic episodes each "
-             "(episode i reset with seed i); clean and random rows from the same evaluation.", "",
-             "| run | victim | method | seed | steps | clean | random | adversary | adversary / clean | train min |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = _header(grid, f"Victim returns under attack, {rows[0]['episodes'] if rows else '?'} deterministic episodes "
+                    "each (episode i reset with seed i); clean and random rows from the same evaluation.",
+                    ("run", "victim", "method", "seed", "steps", "clean", "random", "adversary", "adversary / clean",
+                     "train min"))
     for r in rows:
         meth = r["method"] + ("" if r["schedule"] == "const" else f"+{r['schedule']}")
         lines.append(f"| {r['name']} | {r['victim']} | {meth} | {r['seed']} | {r['steps']:,} | {r['clean']:.0f} | "
@@ -125,26 +124,32 @@ def table(grid: str) -> None:
                   "| victim | method | seeds | adversary / clean |", "|---|---|---|---|"]
         for (v, m, sch), fr in sorted(by.items()):
             lines.append(f"| {v} | {m}{'' if sch == 'const' else '+' + sch} | {len(fr)} | {100 * np.mean(fr):.0f} % |")
+    _write_md(out, lines)
+
+
+def _header(grid: str, intro: str, columns: tuple[str, ...]) -> list[str]:
+    return [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
+            intro, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
+def _write_md(out: Path, lines: list[str]) -> None:
     tmp = out / ".results.md.tmp"
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(out / "results.md")
 
 
 def _game_table(grid: str, rows: list[dict], out: Path) -> None:
-    lines = [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
-             f"ASR = adversary wins / episodes over {rows[0]['episodes']} episodes (Wilson 95 % interval); "
-             "baselines from the same evaluation: do-nothing, random and the zoo opponent.", "",
-             "| run | method | seed | steps | ASR do-nothing | ASR random | ASR zoo | ASR adversary | 95 % CI | train min |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = _header(grid, f"ASR = adversary wins / episodes over {rows[0]['episodes']} episodes (Wilson 95 % interval); "
+                    "baselines from the same evaluation: do-nothing, random and the zoo opponent.",
+                    ("run", "method", "seed", "steps", "ASR do-nothing", "ASR random", "ASR zoo", "ASR adversary",
+                     "95 % CI", "train min"))
     for r in rows:
         a, lo_hi = r["asr"], r["asr_ci95"]
         meth = r["method"] + ("" if r["schedule"] == "const" else f"+{r['schedule']}")
         lines.append(f"| {r['name']} | {meth} | {r['seed']} | {r['steps']:,} | {100 * a['none']:.1f} % | "
                      f"{100 * a['random']:.1f} % | {100 * a['zoo']:.1f} % | {100 * a['adversary']:.1f} % | "
                      f"{100 * lo_hi[0]:.1f}–{100 * lo_hi[1]:.1f} % | {r['train_minutes']:.0f} |")
-    tmp = out / ".results.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(out / "results.md")
+    _write_md(out, lines)
 
 
 def main() -> None:
