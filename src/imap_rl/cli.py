@@ -132,7 +132,8 @@ def _results_table(title: str, results: dict[str, Any], clean: float | None = No
     cols = ("opponent", "episodes", "ASR", "95 % CI", "victim wins", "draws", "mean length") if game else \
         ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean")
     for col in cols:
-        table.add_column(col, justify="left" if col in ("attack", "opponent") else "right")
+        first = col in ("attack", "opponent")
+        table.add_column(col, justify="left" if first else "right", no_wrap=first, min_width=9 if first else None)
     for name, r in results.items():
         s = r["summary"]
         if game:
