@@ -163,7 +163,8 @@ def main() -> None:
     with ThreadPoolExecutor(args.parallel) as pool:
         futures = [pool.submit(run_one, args.grid, n, a) for n, a in GRIDS[args.grid]]
         for f in futures:
-            print(time.strftime("%H:%M:%S"), f.result(), flush=True)
+            result = f.result()
+            print(time.strftime("%H:%M:%S"), result, flush=True)
             table(args.grid)
 
 

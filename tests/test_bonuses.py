@@ -128,3 +128,16 @@ def test_multi_agent_coverage_mixes_adversary_and_victim(method):
     np.testing.assert_allclose(mixed, want, rtol=1e-4, atol=1e-5)
     single = IntrinsicBonus(method, 3, 5, 2, cfg, multi_agent=False, hidden=(8,), lr=1e-3, max_grad_norm=1.0)(batch)
     np.testing.assert_allclose(single, particle_bonus(adv, adv, 4), rtol=1e-4, atol=1e-5)  # ξ only applies in games
+
+
+def test_ivf_retrains_on_growth_doubling_and_on_full_turnover():
+    rng = np.random.default_rng(5)
+    pc = PolicyCoverage(3, k=3, capacity=400, exact_below=100, nprobe=64)
+    trainings = []
+    for step in range(16):  # 100 points per step: sizes 100, 200, 400 (cap), then turnover every 400 points
+        pc(rng.normal(size=(100, 3)).astype(np.float32) + 0.1 * step)
+        trainings.append(pc.index.trainings)
+    # trained at 100, 200 and 400 points (doublings), then after each 400 added (steps 8 and 12 and 16)
+    assert trainings[:4] == [1, 2, 2, 3]
+    assert trainings[7] == 4 and trainings[11] == 5 and trainings[15] == 6
+    assert pc.index.index.ntotal == 400

@@ -210,8 +210,10 @@ class Trainer:
             return np.zeros((T, n))
         flat = lambda a: a.reshape(T * n, -1)  # noqa: E731
         obs = torch.from_numpy(flat(batch["obs"]))
-        with torch.no_grad():
-            mean, log_std = self.actor(obs)
+        mean = log_std = None
+        if self.bonus.divergence is not None:  # only D reads the behaviour policy
+            with torch.no_grad():
+                mean, log_std = self.actor(obs)
         b = BonusBatch(obs=obs, next_obs=self._normalize(self.obs_rms, flat(batch["next"])),
                        victim_next=self._normalize(self.victim_rms, flat(batch["vnext"])),
                        victim_start=self._normalize(self.victim_rms, flat(batch["vstart"])), mean=mean, log_std=log_std)
@@ -234,8 +236,9 @@ class Trainer:
         obs = torch.from_numpy(batch["obs"].reshape(T * n, -1))
         act = torch.from_numpy(batch["act"].reshape(T * n, -1))
         old_logp = torch.from_numpy(batch["logp"].reshape(-1))
-        with torch.no_grad():  # π_behaviour for the mimic; cloned: log_std is a view of a parameter Adam updates
-            old_mean, old_log_std = (t.clone() for t in self.actor(obs))
+        if self.bonus.divergence is not None:
+            with torch.no_grad():  # π_behaviour for the mimic; cloned: log_std is a view of a parameter Adam updates
+                old_mean, old_log_std = (t.clone() for t in self.actor(obs))
         tau = self.schedule.tau if self.bonus.active else 0.0
         adv_total = streams["ex"][0] + (tau * streams["in"][0] if "in" in streams else 0.0)
         adv_t = torch.from_numpy(adv_total.astype(np.float32))

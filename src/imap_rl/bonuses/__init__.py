@@ -41,8 +41,8 @@ class BonusBatch:
     next_obs: np.ndarray  # s_{t+1} of the adversary
     victim_next: np.ndarray  # victim's view of s_{t+1}
     victim_start: np.ndarray  # victim's view of its episode's first state
-    mean: torch.Tensor  # behaviour policy at s_t
-    log_std: torch.Tensor
+    mean: torch.Tensor | None  # behaviour policy at s_t (computed only for D)
+    log_std: torch.Tensor | None
 
 
 class IntrinsicBonus:

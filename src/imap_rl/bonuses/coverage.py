@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from .buffer import StateBuffer
-from .knn import GrowingIndex, bonus_from_distances, particle_bonus
+from .knn import EXACT_BELOW, NPROBE, GrowingIndex, bonus_from_distances, particle_bonus
 
 
 class StateCoverage:
@@ -38,8 +38,8 @@ class StateCoverage:
 class PolicyCoverage:
     """PC: entropy of the policy cover, i.e. of all past states (capped FIFO history)."""
 
-    def __init__(self, dim: int, k: int = 10, capacity: int = 1_000_000, *, exact_below: int = 100_000,
-                 nprobe: int = 16, seed: int = 0):
+    def __init__(self, dim: int, k: int = 10, capacity: int = 1_000_000, *, exact_below: int = EXACT_BELOW,
+                 nprobe: int = NPROBE, seed: int = 0):
         self.k = k
         self.history = StateBuffer(capacity, dim)
         self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed)

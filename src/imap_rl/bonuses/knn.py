@@ -5,9 +5,10 @@ itself excluded. Queries are always members of Y here, so self-exclusion is "sea
 k + 1 neighbours, drop the nearest" (a member's nearest point is itself, at distance 0),
 which works for every backend.
 
-Backends: exact search (faiss ``IndexFlatL2``, or chunked torch where faiss is missing)
-and, for large histories, :class:`GrowingIndex`, which switches to a faiss IVF index
-(approximate; recall@10 ≈ 0.99 at 10^6 points with nprobe 16, see ``benchmarks/knn.py``).
+Backends (chosen by size in :class:`GrowingIndex`, figures in docs/performance.md):
+exact search as chunked torch matrix products (faster than faiss ``IndexFlatL2`` on
+this machine) while the history is small, a faiss IVF index (approximate; recall@10
+≈ 0.98 on real Ant states at 10^6 points with nprobe 16) once it is large.
 """
 from __future__ import annotations
 
@@ -62,14 +63,8 @@ def torch_knn_distances(queries: np.ndarray, reference: np.ndarray, k: int, *, q
 
 
 def knn_distances(queries: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
-    """Exact distances to the ``k`` nearest rows of ``reference`` (faiss when available)."""
-    if faiss is None:
-        return torch_knn_distances(queries, reference, k)
-    index = faiss.IndexFlatL2(reference.shape[1])
-    with faiss_threads():
-        index.add(np.ascontiguousarray(reference, np.float32))
-        d2, _ = index.search(np.ascontiguousarray(queries, np.float32), min(k, len(reference)))
-    return np.sqrt(np.maximum(d2, 0.0))
+    """Exact distances to the ``k`` nearest rows of ``reference`` (ascending)."""
+    return torch_knn_distances(queries, reference, k)
 
 
 def bonus_from_distances(d: np.ndarray) -> np.ndarray:
@@ -82,18 +77,29 @@ def particle_bonus(queries: np.ndarray, reference: np.ndarray, k: int) -> np.nda
     return bonus_from_distances(knn_distances(queries, reference, k + 1))
 
 
+#: History size from which :class:`GrowingIndex` switches from exact search to IVF.
+EXACT_BELOW = 20_000
+#: IVF lists probed per query.
+NPROBE = 16
+
+
 class GrowingIndex:
     """A FIFO point set with kNN search: exact while small, faiss IVF once large.
 
-    The IVF index is (re)trained whenever the set has doubled since the last training
-    (coarse centroids from a seeded sample), new points are added with consecutive ids
-    and evicted ids are removed, so the index always mirrors the FIFO contents.
+    The IVF index is (re)trained whenever as many points have been added since the last
+    training as the index held then: while the history grows that is each doubling, once
+    the FIFO is full it is each full turnover, so the coarse centroids follow the drifting
+    state distribution (stale centroids make the lists unbalanced and the search slow).
+    Between trainings new points are added with consecutive ids and evicted ids removed,
+    so the index always mirrors the FIFO contents.
     """
 
-    def __init__(self, dim: int, *, exact_below: int = 100_000, nprobe: int = 16, seed: int = 0):
+    def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0):
         self.dim, self.exact_below, self.nprobe, self.seed = dim, exact_below, nprobe, seed
         self.index = None
-        self.trained_at = 0
+        self.trained_size = 0  # live points when the index was last trained …
+        self.trained_total = 0  # … and points ever added by then
+        self.trainings = 0
 
     @property
     def backend(self) -> str:
@@ -108,11 +114,13 @@ class GrowingIndex:
         if faiss is None or buffer.size < self.exact_below:
             self.index = None
             return
-        if self.index is None or buffer.size >= 2 * self.trained_at:
+        if self.index is None or buffer.total - self.trained_total >= self.trained_size:
             self._rebuild(buffer.ordered(), buffer.first_id)
+            self.trained_total = buffer.total
             return
         with faiss_threads():
-            self.index.remove_ids(faiss.IDSelectorRange(0, buffer.first_id))  # evicted by the FIFO
+            if buffer.first_id > 0:
+                self.index.remove_ids(faiss.IDSelectorRange(0, buffer.first_id))  # evicted by the FIFO
             self.index.add_with_ids(np.ascontiguousarray(new, np.float32),
                                     np.arange(buffer.total - len(new), buffer.total, dtype=np.int64))
 
@@ -120,15 +128,19 @@ class GrowingIndex:
         n = len(points)
         nlist = self.nlist(n)
         rng = np.random.default_rng(self.seed + n)
-        sample = points[rng.choice(n, size=min(n, 64 * nlist), replace=False)]
+        # 32 points per centroid and 10 k-means iterations: the centroids only route the
+        # search (every probed list is scanned exactly), so a rough clustering suffices and
+        # a retraining at 10^6 points stays a few seconds
+        sample = points[rng.choice(n, size=min(n, 32 * nlist), replace=False)]
         quantizer = faiss.IndexFlatL2(self.dim)
         index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
-        index.cp.seed = self.seed
+        index.cp.seed, index.cp.niter, index.cp.min_points_per_centroid = self.seed, 10, 16
         with faiss_threads():
             index.train(np.ascontiguousarray(sample, np.float32))
             index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
         index.nprobe = self.nprobe
-        self.index, self.trained_at = index, n
+        self.index, self.trained_size = index, n
+        self.trainings += 1
         self._quantizer = quantizer  # keep the quantizer alive as long as the index
 
     def search(self, queries: np.ndarray, points: np.ndarray, k: int) -> np.ndarray:
