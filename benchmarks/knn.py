@@ -1,37 +1,40 @@
-"""Cost and accuracy of the PC bonus's kNN search against the history size (issue 4).
+"""Cost and accuracy of the PC bonus against the history size (issue 4).
 
-For histories of 1e4, 1e5, 1e6 and 3e6 states (dims 11, 17, 111) and 8192 queries (one
-batch, which is itself the newest part of the history, as in training) it reports the
-time of one bonus computation with the automatic backend of
-:class:`imap_rl.bonuses.PolicyCoverage` (exact below 1e5 points, faiss IVF above), the
-index (re)build time, recall@10 against the exact neighbours and the Spearman ρ between
-approximate and exact bonuses.
+For histories of 1e4, 1e5, 1e6 and 3e6 states (dims 11, 17, 111) it runs the PC bonus as
+training does — a full FIFO history, then updates that each add a batch of 8192 new states
+(evicting as many) and score them — with the automatic backend of
+:class:`imap_rl.bonuses.PolicyCoverage` (exact torch search below 2e4 points, faiss IVF
+above). It prints, per size and dim:
+
+* ``update s``: wall time of one bonus update (add, evict, index sync, search), mean of 3;
+* ``build s``: one (re)training of the IVF index at that size, and ``retrain/upd`` the
+  same amortised over the updates between two retrainings (one per full FIFO turnover);
+* ``recall@10`` of the neighbours against exact search and Spearman ρ between the
+  approximate and exact bonuses (on ``--exact-queries`` of the batch).
 
 States are synthetic trajectories (random walks with per-episode offsets, standardised),
-which have the clustered structure of real visited states.
+or, with ``--history RUN_DIR``, the real history of a finished IMAP-PC run (its
+checkpoint), e.g. the Ant runs of ``experiments/grid.py dense-ppo``.
 
     python benchmarks/knn.py
     python benchmarks/knn.py --sizes 10000 100000 --dims 11 17
+    python benchmarks/knn.py --history runs/experiments/dense-ppo/ant-pc-s0 --sizes 100000 1000000
 """
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
+from _states import run_history, trajectories
 
-from imap_rl.bonuses.buffer import StateBuffer
-from imap_rl.bonuses.knn import GrowingIndex, bonus_from_distances, knn_distances
+from imap_rl.bonuses import PolicyCoverage
+from imap_rl.bonuses.knn import bonus_from_distances, knn_distances
 
-QUERIES = 8192
-
-
-def trajectories(n: int, dim: int, rng: np.random.Generator, episode: int = 500) -> np.ndarray:
-    steps = rng.normal(size=(n, dim)).astype(np.float32) * 0.1
-    x = np.cumsum(steps.reshape(-1, episode, dim), axis=1).reshape(n, dim)
-    x += np.repeat(rng.normal(size=(n // episode, dim)).astype(np.float32), episode, axis=0)
-    return (x - x.mean(0)) / x.std(0)
+BATCH = 8192
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
@@ -39,38 +42,75 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
+def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int) -> dict[str, float | str]:
+    """``pts`` holds ``size`` history states followed by ``updates`` new batches."""
+    dim = pts.shape[1]
+    pc = PolicyCoverage(dim, k=k, capacity=size)
+    pc.history.add(pts[:size])
+    t0 = time.perf_counter()
+    pc.index.sync(pc.history, pts[:0])
+    build = time.perf_counter() - t0 if pc.index.backend == "ivf" else 0.0
+    times = []
+    for u in range(updates):
+        new = pts[size + u * BATCH: size + (u + 1) * BATCH]
+        t0 = time.perf_counter()
+        pc.history.add(new)
+        pc.index.sync(pc.history, new)
+        d_approx = pc.index.search(new, pc.history.view(), k + 1)
+        times.append(time.perf_counter() - t0)
+    sub = np.linspace(0, BATCH - 1, min(exact_queries, BATCH)).astype(int)
+    t0 = time.perf_counter()
+    d_exact = knn_distances(new[sub], pc.history.view(), k + 1)
+    t_exact = (time.perf_counter() - t0) * BATCH / len(sub)
+    d_approx = d_approx[sub]
+    # recall@k of the neighbour distances (ties make index comparison brittle): share of the exact
+    # k-th-neighbour ball recovered; column 0 is the query itself
+    kth = d_exact[:, -1:] * (1 + 1e-5)
+    recall = float(np.mean((d_approx[:, 1:] <= kth).sum(1) / k))
+    rho = spearman(bonus_from_distances(d_approx), bonus_from_distances(d_exact))
+    return {"size": size, "dim": dim, "backend": pc.index.backend, "update_s": float(np.mean(times)),
+            "build_s": build, "retrain_per_update_s": build * BATCH / size, "exact_s": t_exact,
+            "recall_at_10": recall, "spearman_rho": rho}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", nargs="+", type=int, default=[10_000, 100_000, 1_000_000, 3_000_000])
     p.add_argument("--dims", nargs="+", type=int, default=[11, 17, 111])
     p.add_argument("--k", type=int, default=10)
+    p.add_argument("--updates", type=int, default=3, help="timed bonus updates per configuration")
+    p.add_argument("--exact-queries", type=int, default=2048,
+                   help="queries of the last batch checked against exact search (exact s is scaled to 8192)")
+    p.add_argument("--history", type=Path, default=None, help="use the states of this IMAP-PC run dir")
+    p.add_argument("--threads", type=int, default=None, help="torch/faiss threads (default: all cores)")
+    p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
-    torch.set_num_threads(1)
-    rng = np.random.default_rng(0)
-    print(f"{'size':>9} {'dim':>4} {'backend':>7} {'bonus s':>8} {'build s':>8} {'exact s':>8} {'recall@10':>9} {'rho':>7}")
-    for dim in args.dims:
+    if args.threads:
+        import imap_rl.bonuses.knn as knn_mod
+        torch.set_num_threads(args.threads)
+        knn_mod.FAISS_THREADS = args.threads
+    print(f"threads: torch {torch.get_num_threads()}; batch {BATCH} queries, k = {args.k}")
+    print(f"{'size':>9} {'dim':>4} {'backend':>7} {'update s':>8} {'build s':>8} {'retrain/upd':>11} "
+          f"{'exact s':>8} {'recall@10':>9} {'rho':>7}")
+    rows = []
+    real = run_history(args.history) if args.history else None
+    for dim in ([real.shape[1]] if real is not None else args.dims):
         for size in args.sizes:
-            pts = trajectories(size, dim, rng)
-            buf = StateBuffer(size, dim)
-            buf.add(pts)
-            queries = pts[-QUERIES:]
-            index = GrowingIndex(dim)
-            t0 = time.perf_counter()
-            index.sync(buf, queries)
-            build = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            d_approx = index.search(queries, buf.view(), args.k + 1)
-            t_bonus = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            d_exact = knn_distances(queries, buf.view(), args.k + 1)
-            t_exact = time.perf_counter() - t0
-            # recall@k of the neighbour distances (ties make index comparison brittle): share of the exact
-            # k-th-neighbour ball recovered
-            kth = d_exact[:, -1:] * (1 + 1e-5)
-            recall = float(np.mean((d_approx[:, 1:] <= kth).sum(1) / args.k))
-            rho = spearman(bonus_from_distances(d_approx), bonus_from_distances(d_exact))
-            print(f"{size:>9} {dim:>4} {index.backend:>7} {t_bonus:8.3f} {build:8.2f} {t_exact:8.2f} {recall:9.4f} {rho:7.4f}",
-                  flush=True)
+            need = size + args.updates * BATCH
+            if real is not None:
+                if len(real) < need:
+                    print(f"{size:>9} {dim:>4}  skipped: the history holds {len(real)} states, {need} needed")
+                    continue
+                pts = real[-need:]
+            else:
+                pts = trajectories(need, dim, np.random.default_rng(size + dim))
+            r = measure(pts, size, args.k, args.updates, args.exact_queries)
+            rows.append(r)
+            print(f"{size:>9} {dim:>4} {r['backend']:>7} {r['update_s']:8.3f} {r['build_s']:8.2f} "
+                  f"{r['retrain_per_update_s']:11.3f} {r['exact_s']:8.2f} {r['recall_at_10']:9.4f} "
+                  f"{r['spearman_rho']:7.4f}", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,12 @@ For each task (Hopper, Ant; zoo PPO victim; observation threat) it measures env 
       (8192 steps per update, minibatch 2048, 10 epochs);
 and prints the ratios b/a and b/c and the time split of one update (collect / bonus / learn).
 
-    python benchmarks/throughput.py                 # default budget (a few minutes per task)
+It then times IMAP-PC updates with a full 10^6-state history (the PC cap; prefilled with
+synthetic trajectories, or with ``--history RUN_DIR`` the real history of a finished PC run
+on the same task) and prints the bonus's share of the update, and with ``--workers N``
+also our trainer with the environments split over N processes.
+
+    python benchmarks/throughput.py                 # default budget (about 10 minutes per task)
     python benchmarks/throughput.py --steps 65536 --tasks hopper
 """
 from __future__ import annotations
@@ -19,11 +24,15 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
+from _states import run_history, trajectories
 
 from imap_rl.evaluate import make_threat
 from imap_rl.tasks import get_task
-from imap_rl.trainer import AttackConfig, Trainer
+from imap_rl.trainer import AttackConfig, Trainer, build_training_threat
+
+SPLIT = ("t_collect", "t_bonus", "t_learn")
 
 
 def raw_simulation(task_name: str, n_envs: int, steps: int) -> float:
@@ -41,16 +50,22 @@ def raw_simulation(task_name: str, n_envs: int, steps: int) -> float:
     return steps // n_envs * n_envs / dt
 
 
-def ours(task_name: str, method: str, n_envs: int, steps: int) -> tuple[float, dict[str, float]]:
+def ours(task_name: str, method: str, n_envs: int, steps: int, *, workers: int = 1,
+         history: np.ndarray | None = None) -> tuple[float, dict[str, float]]:
+    """Steps/s of our trainer and its mean update split; ``history`` prefills the PC history."""
     cfg = AttackConfig(task=task_name, victim=f"zoo:PPO/{task_name}", method=method, envs=n_envs,
-                       steps=max(steps, 8192), eval_episodes=0)
-    threat = make_threat(cfg.task, cfg.victim, cfg.envs)
+                       steps=max(steps, 8192), eval_episodes=0, workers=workers)
+    threat = build_training_threat(cfg)
     trainer = Trainer(cfg, threat)
     trainer.train_update()  # warm-up: first reset, allocator, faiss
+    if history is not None:
+        (_, _, pc), = trainer.bonus.coverage
+        pc.history.add(history[-pc.history.capacity:])
+        pc.index.sync(pc.history, history[:0])  # the (re)training is amortised: see benchmarks/knn.py
     rows = [trainer.train_update() for _ in range(max(1, steps // cfg.steps_per_update))]
     threat.close()
-    total = sum(r["t_collect"] + r["t_bonus"] + r["t_learn"] for r in rows)
-    split = {k: sum(r[k] for r in rows) / len(rows) for k in ("t_collect", "t_bonus", "t_learn")}
+    total = sum(r[k] for r in rows for k in SPLIT)
+    split = {k: sum(r[k] for r in rows) / len(rows) for k in SPLIT}
     return len(rows) * cfg.steps_per_update / total, split
 
 
@@ -75,38 +90,67 @@ def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool) -> float:
     return max(n_steps, steps // n_steps * n_steps) / dt
 
 
+def _split(s: dict[str, float]) -> str:
+    tot = sum(s.values())
+    return (f"update {tot:.2f} s: collect {100 * s['t_collect'] / tot:.0f} % / bonus {100 * s['t_bonus'] / tot:.0f} % "
+            f"/ learn {100 * s['t_learn'] / tot:.0f} %")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", nargs="+", default=["hopper", "ant"])
     p.add_argument("--steps", type=int, default=8192 * 12, help="measured steps per configuration")
     p.add_argument("--envs", type=int, default=64, help="environments of (a), (b) and (c)")
-    p.add_argument("--sb3-envs", type=int, default=8, help="n_envs of SB3 (its DummyVecEnv steps them one by one)")
+    p.add_argument("--sb3-envs", type=int, default=None, help="n_envs of SB3 (default: --envs)")
+    p.add_argument("--pc-updates", type=int, default=3, help="timed IMAP-PC updates with a 10^6-state history (0: skip)")
+    p.add_argument("--history", type=Path, default=None,
+                   help="prefill the PC history from this IMAP-PC run dir (only for its task)")
+    p.add_argument("--workers", type=int, default=1, help="also time our trainer with the envs in N processes")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
-    torch.set_num_threads(1)
+    sb3_envs = args.sb3_envs or args.envs
     out = {}
     for task in args.tasks:
         r = {"raw_sim": raw_simulation(task, args.envs, args.steps)}
         for method in ("sa-rl", "pc"):
             r[f"ours_{method}"], r[f"split_{method}"] = ours(task, method, args.envs, args.steps)
-        r["sb3_defaults"] = sb3(task, args.sb3_envs, args.steps, ours_hparams=False)
-        r["sb3_ours"] = sb3(task, args.sb3_envs, args.steps, ours_hparams=True)
+        if args.workers > 1:
+            r["ours_pc_workers"], r["split_pc_workers"] = ours(task, "pc", args.envs, args.steps, workers=args.workers)
+        r["sb3_defaults"] = sb3(task, sb3_envs, args.steps, ours_hparams=False)
+        r["sb3_ours"] = sb3(task, sb3_envs, args.steps, ours_hparams=True)
+        if args.pc_updates:
+            obs_dim = make_threat(task, f"zoo:PPO/{task}", 1).obs_dim
+            hist = None
+            if args.history is not None and json.loads((args.history / "config.json").read_text())["task"] == task:
+                hist = run_history(args.history)
+                r["pc_history_source"] = str(args.history)
+            if hist is None:
+                hist = trajectories(1_000_000, obs_dim, np.random.default_rng(0))
+                r["pc_history_source"] = "synthetic"
+            r["ours_pc_1e6"], r["split_pc_1e6"] = ours(task, "pc", args.envs, args.pc_updates * 8192, history=hist)
+            r["pc_history_size"] = len(hist)
         out[task] = r
-        print(f"\n{task} (zoo PPO victim, observation threat, {args.envs} envs; SB3 {args.sb3_envs} envs)")
+        print(f"\n{task} (zoo PPO victim, observation threat, {args.envs} envs; SB3 {sb3_envs} envs; "
+              f"torch threads {torch.get_num_threads()})")
         print(f"  (a) raw simulation, random actions      {r['raw_sim']:9.0f} steps/s")
         for m in ("sa-rl", "pc"):
-            s = r[f"split_{m}"]
-            tot = sum(s.values())
-            print(f"  (b) ours, {m:5s}                        {r[f'ours_{m}']:9.0f} steps/s   "
-                  f"update split: collect {100 * s['t_collect'] / tot:.0f} % / bonus {100 * s['t_bonus'] / tot:.0f} % "
-                  f"/ learn {100 * s['t_learn'] / tot:.0f} %")
+            print(f"  (b) ours, {m:5s}                        {r[f'ours_{m}']:9.0f} steps/s   {_split(r[f'split_{m}'])}")
+        if "ours_pc_workers" in r:
+            print(f"  (b) ours, pc, {args.workers} worker processes      {r['ours_pc_workers']:9.0f} steps/s   "
+                  f"{_split(r['split_pc_workers'])}")
         print(f"  (c) SB3 PPO, defaults                   {r['sb3_defaults']:9.0f} steps/s")
         print(f"  (c) SB3 PPO, our hyperparameters        {r['sb3_ours']:9.0f} steps/s")
         for m in ("sa-rl", "pc"):
             b = r[f"ours_{m}"]
             print(f"  ratios {m:5s}: b/a {b / r['raw_sim']:.2f}   b/c(defaults) {b / r['sb3_defaults']:.2f}   "
                   f"b/c(ours) {b / r['sb3_ours']:.2f}")
+        if "ours_pc_1e6" in r:
+            s = r["split_pc_1e6"]
+            print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({r['pc_history_source']}): "
+                  f"{r['ours_pc_1e6']:.0f} steps/s, {_split(s)}; bonus share "
+                  f"{100 * s['t_bonus'] / sum(s.values()):.1f} %")
     if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=float) + "\n")
 
 

@@ -6,9 +6,9 @@ k + 1 neighbours, drop the nearest" (a member's nearest point is itself, at dist
 which works for every backend.
 
 Backends (chosen by size in :class:`GrowingIndex`, figures in docs/performance.md):
-exact search as chunked torch matrix products (faster than faiss ``IndexFlatL2`` on
-this machine) while the history is small, a faiss IVF index (approximate; recall@10
-≈ 0.98 on real Ant states at 10^6 points with nprobe 16) once it is large.
+exact search (faiss ``IndexFlatL2``, or chunked torch where faiss is missing) while the
+history is small, a faiss IVF index (approximate; recall@10 ≈ 0.98 on real Ant states at
+10^6 points with nprobe 16) once it is large.
 """
 from __future__ import annotations
 
@@ -63,8 +63,14 @@ def torch_knn_distances(queries: np.ndarray, reference: np.ndarray, k: int, *, q
 
 
 def knn_distances(queries: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
-    """Exact distances to the ``k`` nearest rows of ``reference`` (ascending)."""
-    return torch_knn_distances(queries, reference, k)
+    """Exact distances to the ``k`` nearest rows of ``reference`` (faiss when available)."""
+    if faiss is None:
+        return torch_knn_distances(queries, reference, k)
+    index = faiss.IndexFlatL2(reference.shape[1])
+    with faiss_threads():
+        index.add(np.ascontiguousarray(reference, np.float32))
+        d2, _ = index.search(np.ascontiguousarray(queries, np.float32), min(k, len(reference)))
+    return np.sqrt(np.maximum(d2, 0.0))
 
 
 def bonus_from_distances(d: np.ndarray) -> np.ndarray:
@@ -78,7 +84,7 @@ def particle_bonus(queries: np.ndarray, reference: np.ndarray, k: int) -> np.nda
 
 
 #: History size from which :class:`GrowingIndex` switches from exact search to IVF.
-EXACT_BELOW = 20_000
+EXACT_BELOW = 10_000
 #: IVF lists probed per query.
 NPROBE = 16
 

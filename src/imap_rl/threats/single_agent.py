@@ -19,6 +19,7 @@ import numpy as np
 from ..tasks import Task
 from ..victims import Victim
 from .base import SlotStep, SlotThreat
+from .direct_mujoco import direct_stepper
 from .observation import Norm, perturb_observation, project
 
 ThreatKind = Literal["observation", "action"]
@@ -31,7 +32,7 @@ class SingleAgentThreat(SlotThreat):
     def __init__(self, task: Task, victim: Victim, n_envs: int, *, kind: ThreatKind = "observation",
                  eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
                  victim_deterministic: bool = True, victim_rng: np.random.Generator | None = None,
-                 render_mode: str | None = None):
+                 render_mode: str | None = None, direct: bool = True):
         self.task, self._victim, self.kind, self.norm, self.white_box = task, victim, kind, norm, white_box
         self.victim_deterministic, self.victim_rng = victim_deterministic, victim_rng
         self.eps = task.eps if eps is None else eps
@@ -41,11 +42,15 @@ class SingleAgentThreat(SlotThreat):
         space = self.envs[0].action_space
         self._half_range = ((space.high - space.low) / 2).astype(np.float32)
         self._low, self._high = space.low, space.high
+        # identical dynamics, vectorised bookkeeping (see .direct_mujoco); env.step otherwise
+        self._direct = direct_stepper(self.envs, task.env_id) if direct else None
+        self._elapsed = np.zeros(n_envs, np.int64)
         self._init_slots(n_envs)
 
     def reset_slot(self, j: int, seed: int | None) -> None:
         self._obs[j], _ = self.envs[j].reset(seed=seed)
         self._vobs[j] = self._obs[j]
+        self._elapsed[j] = 0
 
     def victim_actions(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
         """The victim's actions in states ``obs`` under adversary outputs ``a`` (advances its state)."""
@@ -62,9 +67,16 @@ class SingleAgentThreat(SlotThreat):
         va = self.victim_actions(self._obs, np.asarray(actions, np.float32))
         vic_reward, vx = np.zeros(n), np.zeros(n)
         term, trunc = np.zeros(n, bool), np.zeros(n, bool)
-        for j in np.flatnonzero(active):
-            self._obs[j], vic_reward[j], term[j], trunc[j], info = self.envs[j].step(va[j])
-            vx[j] = self.task.forward_velocity(info)
+        idx = np.flatnonzero(active)
+        if self._direct is not None and len(idx):
+            out = self._direct.step(idx, va[idx])
+            self._obs[idx], vic_reward[idx], term[idx], vx[idx] = out.obs, out.reward, out.terminated, out.x_velocity
+            self._elapsed[idx] += 1
+            trunc[idx] = self._elapsed[idx] >= self.task.max_episode_steps  # Gymnasium's TimeLimit
+        else:
+            for j in idx:
+                self._obs[j], vic_reward[j], term[j], trunc[j], info = self.envs[j].step(va[j])
+                vx[j] = self.task.forward_velocity(info)
         self._vobs[:] = self._obs
         reward = -vic_reward if self.white_box else self.task.surrogate_reward(vx) * active
         none = np.zeros(n, bool)
