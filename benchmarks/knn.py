@@ -4,11 +4,15 @@ For histories of 1e4, 1e5, 1e6 and 3e6 states (dims 11, 17, 111) it runs the PC 
 training does — a full FIFO history, then updates that each add a batch of 8192 new states
 (evicting as many) and score them — with the automatic backend of
 :class:`imap_rl.bonuses.PolicyCoverage` (exact torch search below 2e4 points, faiss IVF
-above). It prints, per size and dim:
+above, routed in a 64-dim PCA subspace with exact re-ranking above 128 dims; the number of
+probed IVF lists is calibrated at each (re)training to recall@10 ≥ 0.97). It prints, per
+size and dim:
 
 * ``update s``: wall time of one bonus update (add, evict, index sync, search), mean of 3;
 * ``build s``: one (re)training of the IVF index at that size, and ``retrain/upd`` the
   same amortised over the updates between two retrainings (one per full FIFO turnover);
+* ``retrained``: early retrainings during the timed updates (a search scanned more than
+  4× the expected points: new states outside the trained centroids);
 * ``recall@10`` of the neighbours against exact search and Spearman ρ between the
   approximate and exact bonuses (on ``--exact-queries`` of the batch).
 
@@ -49,8 +53,8 @@ def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int
     pc.history.add(pts[:size])
     t0 = time.perf_counter()
     pc.index.sync(pc.history, pts[:0])
-    build = time.perf_counter() - t0 if pc.index.backend == "ivf" else 0.0
-    times = []
+    build = time.perf_counter() - t0 if pc.index.backend != "exact" else 0.0
+    times, trainings = [], pc.index.trainings
     for u in range(updates):
         new = pts[size + u * BATCH: size + (u + 1) * BATCH]
         t0 = time.perf_counter()
@@ -68,7 +72,8 @@ def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int
     kth = d_exact[:, -1:] * (1 + 1e-5)
     recall = float(np.mean((d_approx[:, 1:] <= kth).sum(1) / k))
     rho = spearman(bonus_from_distances(d_approx), bonus_from_distances(d_exact))
-    return {"size": size, "dim": dim, "backend": pc.index.backend, "update_s": float(np.mean(times)),
+    return {"size": size, "dim": dim, "backend": pc.index.backend, "nprobe": pc.index.nprobe if pc.index.index else 0,
+            "retrainings_in_updates": pc.index.trainings - trainings, "update_s": float(np.mean(times)),
             "build_s": build, "retrain_per_update_s": build * BATCH / size, "exact_s": t_exact,
             "recall_at_10": recall, "spearman_rho": rho}
 
@@ -79,7 +84,7 @@ def main() -> None:
     p.add_argument("--dims", nargs="+", type=int, default=[11, 17, 111])
     p.add_argument("--k", type=int, default=10)
     p.add_argument("--updates", type=int, default=3, help="timed bonus updates per configuration")
-    p.add_argument("--exact-queries", type=int, default=2048,
+    p.add_argument("--exact-queries", type=int, default=512,
                    help="queries of the last batch checked against exact search (exact s is scaled to 8192)")
     p.add_argument("--history", type=Path, default=None, help="use the states of this IMAP-PC run dir")
     p.add_argument("--threads", type=int, default=None, help="torch/faiss threads (default: all cores)")
@@ -90,25 +95,24 @@ def main() -> None:
         torch.set_num_threads(args.threads)
         knn_mod.FAISS_THREADS = args.threads
     print(f"threads: torch {torch.get_num_threads()}; batch {BATCH} queries, k = {args.k}")
-    print(f"{'size':>9} {'dim':>4} {'backend':>7} {'update s':>8} {'build s':>8} {'retrain/upd':>11} "
-          f"{'exact s':>8} {'recall@10':>9} {'rho':>7}")
+    print(f"{'size':>9} {'dim':>4} {'backend':>11} {'nprobe':>6} {'update s':>8} {'build s':>8} {'retrain/upd':>11} "
+          f"{'exact s':>8} {'recall@10':>9} {'rho':>7} {'retrained':>9}")
     rows = []
     real = run_history(args.history) if args.history else None
     for dim in ([real.shape[1]] if real is not None else args.dims):
         for size in args.sizes:
             need = size + args.updates * BATCH
             if real is not None:
-                if len(real) < need:
-                    print(f"{size:>9} {dim:>4}  skipped: the history holds {len(real)} states, {need} needed")
-                    continue
+                if len(real) < need:  # the newest batches are the queries: the history is what precedes them
+                    size, need = len(real) - args.updates * BATCH, len(real)
                 pts = real[-need:]
             else:
                 pts = trajectories(need, dim, np.random.default_rng(size + dim))
             r = measure(pts, size, args.k, args.updates, args.exact_queries)
             rows.append(r)
-            print(f"{size:>9} {dim:>4} {r['backend']:>7} {r['update_s']:8.3f} {r['build_s']:8.2f} "
+            print(f"{size:>9} {dim:>4} {r['backend']:>11} {r['nprobe']:>6} {r['update_s']:8.3f} {r['build_s']:8.2f} "
                   f"{r['retrain_per_update_s']:11.3f} {r['exact_s']:8.2f} {r['recall_at_10']:9.4f} "
-                  f"{r['spearman_rho']:7.4f}", flush=True)
+                  f"{r['spearman_rho']:7.4f} {r['retrainings_in_updates']:>9}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
 

@@ -50,11 +50,12 @@ def raw_simulation(task_name: str, n_envs: int, steps: int) -> float:
     return steps // n_envs * n_envs / dt
 
 
-def ours(task_name: str, method: str, n_envs: int, steps: int, *, workers: int = 1,
+def ours(task_name: str, method: str, n_envs: int, steps: int, *, workers: int = 1, sim_threads: int = 1,
          history: np.ndarray | None = None) -> tuple[float, dict[str, float]]:
     """Steps/s of our trainer and its mean update split; ``history`` prefills the PC history."""
     cfg = AttackConfig(task=task_name, victim=f"zoo:PPO/{task_name}", method=method, envs=n_envs,
-                       steps=max(steps, 8192), eval_episodes=0, workers=workers)
+                       steps=max(steps, 8192), eval_episodes=0, workers=workers,
+                       sim_threads=sim_threads)
     threat = build_training_threat(cfg)
     trainer = Trainer(cfg, threat)
     trainer.train_update()  # warm-up: first reset, allocator, faiss
@@ -106,6 +107,7 @@ def main() -> None:
     p.add_argument("--history", type=Path, default=None,
                    help="prefill the PC history from this IMAP-PC run dir (only for its task)")
     p.add_argument("--workers", type=int, default=1, help="also time our trainer with the envs in N processes")
+    p.add_argument("--sim-threads", type=int, default=1, help="also time our trainer with N MuJoCo threads")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
     sb3_envs = args.sb3_envs or args.envs
@@ -116,12 +118,15 @@ def main() -> None:
             r[f"ours_{method}"], r[f"split_{method}"] = ours(task, method, args.envs, args.steps)
         if args.workers > 1:
             r["ours_pc_workers"], r["split_pc_workers"] = ours(task, "pc", args.envs, args.steps, workers=args.workers)
+        if args.sim_threads > 1:
+            r["ours_pc_threads"], r["split_pc_threads"] = ours(task, "pc", args.envs, args.steps,
+                                                               sim_threads=args.sim_threads)
         r["sb3_defaults"] = sb3(task, sb3_envs, args.steps, ours_hparams=False)
         r["sb3_ours"] = sb3(task, sb3_envs, args.steps, ours_hparams=True)
         if args.pc_updates:
             obs_dim = make_threat(task, f"zoo:PPO/{task}", 1).obs_dim
             hist = None
-            if args.history is not None and json.loads((args.history / "config.json").read_text())["task"] == task:
+            if args.history is not None and json.loads((args.history / "config.json").read_text())["config"]["task"] == task:
                 hist = run_history(args.history)
                 r["pc_history_source"] = str(args.history)
             if hist is None:
@@ -138,11 +143,16 @@ def main() -> None:
         if "ours_pc_workers" in r:
             print(f"  (b) ours, pc, {args.workers} worker processes      {r['ours_pc_workers']:9.0f} steps/s   "
                   f"{_split(r['split_pc_workers'])}")
+        if "ours_pc_threads" in r:
+            print(f"  (b) ours, pc, {args.sim_threads} MuJoCo threads        {r['ours_pc_threads']:9.0f} steps/s   "
+                  f"{_split(r['split_pc_threads'])}")
         print(f"  (c) SB3 PPO, defaults                   {r['sb3_defaults']:9.0f} steps/s")
         print(f"  (c) SB3 PPO, our hyperparameters        {r['sb3_ours']:9.0f} steps/s")
-        for m in ("sa-rl", "pc"):
+        for m in ("sa-rl", "pc", "pc_workers", "pc_threads"):
+            if f"ours_{m}" not in r:
+                continue
             b = r[f"ours_{m}"]
-            print(f"  ratios {m:5s}: b/a {b / r['raw_sim']:.2f}   b/c(defaults) {b / r['sb3_defaults']:.2f}   "
+            print(f"  ratios {m:10s}: b/a {b / r['raw_sim']:.2f}   b/c(defaults) {b / r['sb3_defaults']:.2f}   "
                   f"b/c(ours) {b / r['sb3_ours']:.2f}")
         if "ours_pc_1e6" in r:
             s = r["split_pc_1e6"]

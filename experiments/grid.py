@@ -38,6 +38,9 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
                                   "--seed", "0", "--steps", str(STEPS)])
         for m, s in (("sc", "const"), ("r", "const"), ("d", "const"), ("pc", "br"))
     ],
+    # issue 4: memory of a 5M-step IMAP-PC run (history cap 1e6 honoured; rss_mb in metrics.csv)
+    "pc-5m": [("hopper-pc-5m-s0", ["--task", "hopper", "--victim", "zoo:PPO/hopper", "--method", "pc", "--seed", "0",
+                                   "--steps", str(5_000_000)])],
     # issue 5: YouShallNotPass, AP-MARL vs IMAP-PC+BR, 3M steps, 2 seeds
     "ysnp": [
         (f"ysnp-{m}{'-br' if m == 'pc' else ''}-s{seed}",
@@ -73,7 +76,9 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
     lock = RUNS / grid / f"{name}.lock"
     if not _claim(lock):
         return f"{name}: running in another grid process"
-    cmd = ["--resume", str(run_dir)] if (run_dir / "config.json").exists() else [*args, "--run-dir", str(run_dir)]
+    # two runs share the two cores: one MuJoCo thread each
+    cmd = ["--resume", str(run_dir)] if (run_dir / "config.json").exists() else \
+        [*args, "--sim-threads", "1", "--run-dir", str(run_dir)]
     env = {**os.environ, "IMAP_RL_FAISS_THREADS": "1"}  # two runs share the two cores
     try:
         with log.open("a") as f:

@@ -17,7 +17,7 @@ from imap_rl.errors import ImapError
 from imap_rl.ppo import PPOConfig
 from imap_rl.trainer import AttackConfig
 
-TIMING = {"time_s", "fps", "t_collect", "t_bonus", "t_learn"}
+TIMING = {"time_s", "fps", "t_collect", "t_bonus", "t_learn", "rss_mb"}  # machine-dependent
 
 
 def tiny(**kw):

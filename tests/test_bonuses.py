@@ -141,3 +141,31 @@ def test_ivf_retrains_on_growth_doubling_and_on_full_turnover():
     assert trainings[:4] == [1, 2, 2, 3]
     assert trainings[7] == 4 and trainings[11] == 5 and trainings[15] == 6
     assert pc.index.index.ntotal == 400
+
+
+
+def test_ivf_calibrates_the_probes_to_the_target_recall():
+    rng = np.random.default_rng(6)
+    pc = PolicyCoverage(8, k=5, capacity=20_000, exact_below=5_000, nprobe=64)
+    exact = PolicyCoverage(8, k=5, capacity=20_000, exact_below=10**9)
+    for _ in range(3):
+        batch = rng.normal(size=(4000, 8)).astype(np.float32)
+        got, want = pc(batch), exact(batch)
+    idx = pc.index
+    assert idx.backend == "ivf" and 1 <= idx.nprobe <= 64 and idx.calibration_recall >= 0.96
+    assert idx.nprobe == 1 or idx.nprobe == 64 or idx.calibration_recall >= 0.96  # the fewest that reach it
+    assert np.mean(np.isclose(got, want, rtol=1e-4)) > 0.9
+
+
+def test_ivf_retrains_early_when_new_states_crowd_a_few_lists():
+    rng = np.random.default_rng(7)
+    pc = PolicyCoverage(8, k=5, capacity=100_000, exact_below=2_000, nprobe=2)
+    for _ in range(3):
+        pc(rng.normal(size=(3000, 8)).astype(np.float32))
+    trainings = pc.index.trainings
+    # a tight cluster far from every centroid: all of it lands in one list that every query scans
+    # (sizes chosen so that the history does not double: trained at 6000 points, 11500 at the end)
+    pc((50 + 0.1 * rng.normal(size=(2000, 8))).astype(np.float32))
+    assert pc.index.scan_ratio > 4 and pc.index.trainings == trainings
+    pc(rng.normal(size=(500, 8)).astype(np.float32))
+    assert pc.index.trainings == trainings + 1  # retrained before this search

@@ -185,7 +185,8 @@ def versions() -> dict[str, str]:
 
 def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat: str = "observation",
                 eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
-                deterministic: bool = True, seed: int = 0, render_mode: str | None = None) -> SlotThreat:
+                deterministic: bool = True, seed: int = 0, render_mode: str | None = None,
+                sim_threads: int = 1) -> SlotThreat:
     """The threat environment of a task: observation/action perturbation, or the opponent in a game."""
     from .threats import SingleAgentThreat
     from .victims import load_victim
@@ -199,7 +200,8 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
         return OpponentThreat(task.game, victim, n_envs, victim_deterministic=deterministic, victim_rng=rng,
                               render_mode=render_mode)
     return SingleAgentThreat(task, victim, n_envs, kind=threat, eps=eps, norm=norm, white_box=white_box,  # type: ignore[arg-type]
-                             victim_deterministic=deterministic, victim_rng=rng, render_mode=render_mode)
+                             victim_deterministic=deterministic, victim_rng=rng, render_mode=render_mode,
+                             sim_threads=sim_threads)
 
 
 def baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim: int) -> dict[str, Attack | None]:

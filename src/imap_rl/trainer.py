@@ -68,6 +68,9 @@ class AttackConfig:
     """Torch intra-op threads (1 is fastest for 64x64 networks on CPU)."""
     workers: int = 1
     """Processes that step the environments and the victim during training (2 uses both cores)."""
+    sim_threads: int = 2
+    """Threads running MuJoCo's steps inside each process (single-agent tasks; results unchanged;
+    2 is +17 % steps/s for Hopper PC on this 2-core machine, docs/performance.md)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     bonus: BonusConfig = field(default_factory=BonusConfig)
 
@@ -98,6 +101,8 @@ class AttackConfig:
             raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
         if not 0 <= self.bonus.xi <= 1:
             raise ImapError(f"--xi must be in [0, 1], got {self.bonus.xi}")
+        if self.sim_threads < 1:
+            raise ImapError(f"--sim-threads must be ≥ 1, got {self.sim_threads}")
         if not 1 <= self.workers <= self.envs:
             raise ImapError(f"--workers must be in [1, --envs], got {self.workers}")
         if self.checkpoint_every < 1 or self.snapshot_every < 0:
@@ -118,12 +123,12 @@ class AttackConfig:
 
 METRIC_FIELDS = ("update", "step", "time_s", "fps", "asr", "victim_return", "victim_return_recent", "episode_length",
                  "episodes", "r_ex", "r_in", "tau", "lambda", "loss_pi", "loss_v_ex", "loss_v_in", "loss_mimic",
-                 "entropy", "approx_kl", "clipfrac", "ev_ex", "ev_in", "t_collect", "t_bonus", "t_learn")
+                 "entropy", "approx_kl", "clipfrac", "ev_ex", "ev_in", "t_collect", "t_bonus", "t_learn", "rss_mb")
 
 
 def build_threat(cfg: AttackConfig, n_envs: int) -> SlotThreat:
     return make_threat(cfg.task, cfg.victim, n_envs, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
-                       white_box=cfg.white_box)
+                       white_box=cfg.white_box, sim_threads=cfg.sim_threads)
 
 
 def build_training_threat(cfg: AttackConfig) -> ThreatEnv:
@@ -136,7 +141,7 @@ def build_training_threat(cfg: AttackConfig) -> ThreatEnv:
 
     build_threat(cfg, 1).close()  # fail here, with a clear error, before any worker starts
     factory = functools.partial(make_threat, cfg.task, cfg.victim, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,
-                                white_box=cfg.white_box)
+                                white_box=cfg.white_box, sim_threads=cfg.sim_threads)
     return ParallelThreat(factory, cfg.envs, cfg.workers)
 
 
@@ -310,7 +315,7 @@ class Trainer:
                 "victim_return_recent": float(np.mean(self.recent_returns)) if self.recent_returns else nan,
                 "episode_length": float(np.mean([e.length for e in eps])) if eps else nan, "episodes": len(eps),
                 "r_ex": j, "r_in": float(r_in.mean()), "tau": tau_used, "lambda": self.schedule.lam, **stats,
-                "t_collect": t1 - t0, "t_bonus": t2 - t1, "t_learn": t3 - t2}
+                "t_collect": t1 - t0, "t_bonus": t2 - t1, "t_learn": t3 - t2, "rss_mb": peak_rss_mb()}
 
     def adversary(self) -> Adversary:
         meta = {"obs_dim": self.threat.obs_dim, "act_dim": self.threat.act_dim, "hidden": list(self.cfg.ppo.hidden),
@@ -339,6 +344,13 @@ class Trainer:
             getattr(self, name).load_state_dict(d[name])
         self.gen.set_state(d["torch_rng"])
         self._obs = None  # environments restart (MuJoCo state is not checkpointed)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far (MB; worker processes not included)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 ProgressFn = Callable[[dict[str, float]], None]

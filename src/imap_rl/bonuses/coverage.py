@@ -42,7 +42,7 @@ class PolicyCoverage:
                  nprobe: int = NPROBE, seed: int = 0):
         self.k = k
         self.history = StateBuffer(capacity, dim)
-        self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed)
+        self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed, k=k + 1)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         self.history.add(points)  # Algorithm 1: B = B ∪ D, then the bonus
@@ -54,6 +54,6 @@ class PolicyCoverage:
 
     def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
         self.history.load_state_dict(d)
-        self.index = GrowingIndex(self.index.dim, exact_below=self.index.exact_below, nprobe=self.index.nprobe,
-                                  seed=self.index.seed)
+        self.index = GrowingIndex(self.index.dim, exact_below=self.index.exact_below, nprobe=self.index.max_nprobe,
+                                  seed=self.index.seed, k=self.index.k)
         self.index.sync(self.history, self.history.view()[:0])

@@ -7,8 +7,7 @@ which works for every backend.
 
 Backends (chosen by size in :class:`GrowingIndex`, figures in docs/performance.md):
 exact search (faiss ``IndexFlatL2``, or chunked torch where faiss is missing) while the
-history is small, a faiss IVF index (approximate; recall@10 ≈ 0.98 on real Ant states at
-10^6 points with nprobe 16) once it is large.
+history is small, a faiss IVF index (approximate; its probes calibrated to recall@10 ≥ 0.96) once it is large.
 """
 from __future__ import annotations
 
@@ -85,8 +84,16 @@ def particle_bonus(queries: np.ndarray, reference: np.ndarray, k: int) -> np.nda
 
 #: History size from which :class:`GrowingIndex` switches from exact search to IVF.
 EXACT_BELOW = 10_000
-#: IVF lists probed per query.
-NPROBE = 16
+#: Most IVF lists probed per query; each (re)training picks the fewest of 1, 2, 4, … that
+#: reach ``TARGET_RECALL`` on a sample of the newest points (low dimensions need few).
+NPROBE = 32
+TARGET_RECALL, TARGET_RHO, CALIBRATION_QUERIES = 0.96, 0.99, 256
+#: Retrain early when a search scanned this many times the points of ``nprobe`` average lists.
+MAX_SCAN_RATIO = 4.0
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    return np.argsort(np.argsort(x)).astype(np.float64)
 
 
 class GrowingIndex:
@@ -98,10 +105,26 @@ class GrowingIndex:
     state distribution (stale centroids make the lists unbalanced and the search slow).
     Between trainings new points are added with consecutive ids and evicted ids removed,
     so the index always mirrors the FIFO contents.
+
+    Each (re)training also calibrates ``nprobe``: the fewest probed lists (1, 2, 4, …, at
+    most ``nprobe``) whose recall@k and Spearman ρ of the bonuses reach ``TARGET_RECALL`` and ``TARGET_RHO``
+    against exact search, for a
+    sample of the newest eighth of the points, which the centroids are trained without (as
+    the batches that arrive after a training are).
+
+    New states in regions the centroids do not cover all land in a few lists, which every
+    query near them must then scan; when a search scans more than ``MAX_SCAN_RATIO`` times
+    the points of ``nprobe`` average lists (faiss counts them), the next sync retrains. Low-dimensional states need few probes, the
+    games' 380-dim observations the most. (Routing high-dimensional points through a PCA
+    subspace with exact re-ranking was measured and dropped: on YouShallNotPass states it
+    lost recall for little speed, docs/performance.md.)
     """
 
-    def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0):
-        self.dim, self.exact_below, self.nprobe, self.seed = dim, exact_below, nprobe, seed
+    def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0, k: int = 11):
+        self.dim, self.exact_below, self.max_nprobe, self.seed, self.k = dim, exact_below, nprobe, seed, k
+        self.nprobe = nprobe
+        self.calibration_recall = self.calibration_rho = float("nan")
+        self.scan_ratio = 1.0  # points scanned per query / (nprobe · mean list size), last search
         self.index = None
         self.trained_size = 0  # live points when the index was last trained …
         self.trained_total = 0  # … and points ever added by then
@@ -120,7 +143,8 @@ class GrowingIndex:
         if faiss is None or buffer.size < self.exact_below:
             self.index = None
             return
-        if self.index is None or buffer.total - self.trained_total >= self.trained_size:
+        stale = buffer.total - self.trained_total >= self.trained_size or self.scan_ratio > MAX_SCAN_RATIO
+        if self.index is None or stale:
             self._rebuild(buffer.ordered(), buffer.first_id)
             self.trained_total = buffer.total
             return
@@ -136,25 +160,50 @@ class GrowingIndex:
         rng = np.random.default_rng(self.seed + n)
         # 32 points per centroid and 10 k-means iterations: the centroids only route the
         # search (every probed list is scanned exactly), so a rough clustering suffices and
-        # a retraining at 10^6 points stays a few seconds
-        sample = points[rng.choice(n, size=min(n, 32 * nlist), replace=False)]
+        # a retraining at 10^6 points stays a few seconds. The newest eighth is held out of the
+        # sample: the calibration queries come from it, as later batches arrive after training.
+        older = n - max(1, n // 8)
+        sample = points[rng.choice(older, size=min(older, 32 * nlist), replace=False)]
         quantizer = faiss.IndexFlatL2(self.dim)
         index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
         index.cp.seed, index.cp.niter, index.cp.min_points_per_centroid = self.seed, 10, 16
         with faiss_threads():
             index.train(np.ascontiguousarray(sample, np.float32))
             index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
-        index.nprobe = self.nprobe
-        self.index, self.trained_size = index, n
+        self.index, self.trained_size, self.scan_ratio = index, n, 1.0
         self.trainings += 1
         self._quantizer = quantizer  # keep the quantizer alive as long as the index
+        self._calibrate(points, points[older:], rng)
+        self.scan_ratio = 1.0  # the calibration's searches are no evidence of stale centroids
+
+    def _calibrate(self, points: np.ndarray, recent: np.ndarray, rng: np.random.Generator) -> None:
+        """The fewest probes (powers of two up to ``max_nprobe``) with recall@k ≥ TARGET_RECALL
+        for points the centroids were not trained on (``recent``, the newest ones)."""
+        probe = np.ascontiguousarray(recent[rng.choice(len(recent), min(len(recent), CALIBRATION_QUERIES),
+                                                       replace=False)], np.float32)
+        exact = knn_distances(probe, points, self.k)
+        kth, b_exact = exact[:, -1:] * (1 + 1e-5), _ranks(bonus_from_distances(exact))
+        nprobe = 1
+        while True:
+            self.index.nprobe = self.nprobe = min(nprobe, self.max_nprobe)
+            d = self.search(probe, points, self.k)
+            self.calibration_recall = float(np.mean((d[:, 1:] <= kth).sum(1) / (self.k - 1)))
+            self.calibration_rho = float(np.corrcoef(_ranks(bonus_from_distances(d)), b_exact)[0, 1])
+            good = self.calibration_recall >= TARGET_RECALL and self.calibration_rho >= TARGET_RHO
+            if good or nprobe >= self.max_nprobe:
+                return
+            nprobe *= 2
 
     def search(self, queries: np.ndarray, points: np.ndarray, k: int) -> np.ndarray:
         """Distances to the ``k`` nearest live points (exact or IVF)."""
         if self.index is None:
             return knn_distances(queries, points, k)
+        stats = faiss.cvar.indexIVF_stats
+        stats.reset()
         with faiss_threads():
             d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
+        expected = len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
+        self.scan_ratio = stats.ndis / max(expected, 1.0)
         short = (ids < 0).any(1)  # probed lists held fewer than k points: answer those exactly
         if short.any():
             d2[short] = knn_distances(queries[short], points, k) ** 2

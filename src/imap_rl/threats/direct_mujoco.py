@@ -9,11 +9,16 @@ at once in numpy, with the formulas and constants of the v4 environments (read f
 environment objects). Dynamics and results are identical — tests compare every step with
 ``env.step`` bit for bit. Resets, seeding and rendering stay with the Gymnasium objects.
 
+With ``threads > 1`` the MuJoCo calls of disjoint groups of environments run in a thread
+pool (the bindings release the GIL inside ``mj_step``), which uses several cores without
+worker processes; the environments are independent, so the results do not change.
+
 Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are handled;
 :func:`direct_stepper` returns ``None`` for anything else and the caller keeps ``env.step``.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -34,8 +39,10 @@ class DirectStepper:
 
     KINDS = ("Hopper", "Walker2d", "HalfCheetah", "Ant")
 
-    def __init__(self, envs: list[gym.Env], kind: str):
+    def __init__(self, envs: list[gym.Env], kind: str, threads: int = 1):
         self.kind = kind
+        self.threads = max(1, min(threads, len(envs)))
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="mj_step") if self.threads > 1 else None
         self.u = [e.unwrapped for e in envs]
         u0 = self.u[0]
         self.model = u0.model
@@ -58,11 +65,12 @@ class DirectStepper:
         """Step environments ``idx`` with ``actions`` (one row per index)."""
         datas = [self.u[j].data for j in idx]
         before = self._xy(datas)
-        model, fs = self.model, self.frame_skip
-        for d, a in zip(datas, actions):
-            d.ctrl[:] = a
-            mujoco.mj_step(model, d, nstep=fs)
-            mujoco.mj_rnePostConstraint(model, d)
+        if self._pool is None or len(datas) < 2 * self.threads:
+            self._simulate(datas, actions)
+        else:
+            bounds = np.linspace(0, len(datas), self.threads + 1).astype(int)
+            list(self._pool.map(lambda b: self._simulate(datas[b[0]:b[1]], actions[b[0]:b[1]]),
+                                zip(bounds[:-1], bounds[1:])))
         after = self._xy(datas)
         vel = (after - before) / self.dt
         qpos = np.array([d.qpos for d in datas])
@@ -96,6 +104,17 @@ class DirectStepper:
         reward = (forward + self._healthy_reward(healthy)) - ctrl_cost
         return DirectStep(obs, reward, self._terminated(healthy), vx)
 
+    def _simulate(self, datas: list[mujoco.MjData], actions: np.ndarray) -> None:
+        model, fs = self.model, self.frame_skip
+        for d, a in zip(datas, actions):
+            d.ctrl[:] = a
+            mujoco.mj_step(model, d, nstep=fs)
+            mujoco.mj_rnePostConstraint(model, d)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+
     def _healthy_reward(self, healthy: np.ndarray) -> np.ndarray:
         return (healthy | self.p["_terminate_when_unhealthy"]).astype(np.float64) * self.p["_healthy_reward"]
 
@@ -103,9 +122,9 @@ class DirectStepper:
         return ~healthy if self.p["_terminate_when_unhealthy"] else np.zeros(len(healthy), bool)
 
 
-def direct_stepper(envs: list[gym.Env], env_id: str) -> DirectStepper | None:
+def direct_stepper(envs: list[gym.Env], env_id: str, threads: int = 1) -> DirectStepper | None:
     """A :class:`DirectStepper` for a v4 task of the paper, else ``None``."""
     kind, _, version = env_id.partition("-")
     if version != "v4" or kind not in DirectStepper.KINDS or envs[0].render_mode == "human":
         return None
-    return DirectStepper(envs, kind)
+    return DirectStepper(envs, kind, threads)

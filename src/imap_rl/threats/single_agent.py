@@ -32,7 +32,7 @@ class SingleAgentThreat(SlotThreat):
     def __init__(self, task: Task, victim: Victim, n_envs: int, *, kind: ThreatKind = "observation",
                  eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
                  victim_deterministic: bool = True, victim_rng: np.random.Generator | None = None,
-                 render_mode: str | None = None, direct: bool = True):
+                 render_mode: str | None = None, direct: bool = True, sim_threads: int = 1):
         self.task, self._victim, self.kind, self.norm, self.white_box = task, victim, kind, norm, white_box
         self.victim_deterministic, self.victim_rng = victim_deterministic, victim_rng
         self.eps = task.eps if eps is None else eps
@@ -43,7 +43,7 @@ class SingleAgentThreat(SlotThreat):
         self._half_range = ((space.high - space.low) / 2).astype(np.float32)
         self._low, self._high = space.low, space.high
         # identical dynamics, vectorised bookkeeping (see .direct_mujoco); env.step otherwise
-        self._direct = direct_stepper(self.envs, task.env_id) if direct else None
+        self._direct = direct_stepper(self.envs, task.env_id, sim_threads) if direct else None
         self._elapsed = np.zeros(n_envs, np.int64)
         self._init_slots(n_envs)
 
@@ -86,5 +86,7 @@ class SingleAgentThreat(SlotThreat):
         return self.envs[j].render()
 
     def close(self) -> None:
+        if self._direct is not None:
+            self._direct.close()
         for env in self.envs:
             env.close()
