@@ -70,7 +70,7 @@ class AttackConfig:
     """Processes that step the environments and the victim during training (2 uses both cores)."""
     sim_threads: int = 2
     """Threads running MuJoCo's steps inside each process (single-agent tasks; results unchanged;
-    2 is +17 % steps/s for Hopper PC on this 2-core machine, docs/performance.md)."""
+    on this 2-core machine 2 threads gave −1 … +17 % steps/s, docs/performance.md)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     bonus: BonusConfig = field(default_factory=BonusConfig)
 
@@ -258,12 +258,16 @@ class Trainer:
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 loss_pi, clipfrac = policy_loss(new_logp, old_logp[idx], a, p.clip)
                 ent = entropy(log_std).mean()
-                self._step(self.opt_actor, self.actor, loss_pi - p.ent_coef * ent)
+                # actor and critics have disjoint parameters: one backward pass of the summed losses
+                # gives each exactly its own gradient; each keeps its own clipping and Adam step
+                total, nets = loss_pi - p.ent_coef * ent, [(self.opt_actor, self.actor)]
                 for name, net, opt in (("ex", self.critic_ex, self.opt_ex), ("in", self.critic_in, self.opt_in)):
                     if name in rets:
                         loss_v = 0.5 * ((net(obs[idx]).squeeze(-1) - rets[name][idx]) ** 2).mean()
-                        self._step(opt, net, loss_v)
+                        total = total + loss_v
+                        nets.append((opt, net))
                         stats[f"loss_v_{name}"].append(loss_v.item())
+                self._step(nets, total)
                 if self.bonus.divergence is not None:
                     stats["loss_mimic"].append(self.bonus.divergence.update(obs[idx], old_mean[idx], old_log_std[idx]))
                 with torch.no_grad():
@@ -277,11 +281,13 @@ class Trainer:
         out["ev_in"] = explained_variance(streams["in"][2], streams["in"][1]) if "in" in streams else float("nan")
         return out
 
-    def _step(self, opt: torch.optim.Optimizer, net: torch.nn.Module, loss: torch.Tensor) -> None:
-        opt.zero_grad()
+    def _step(self, nets: list[tuple[torch.optim.Optimizer, torch.nn.Module]], loss: torch.Tensor) -> None:
+        for opt, _ in nets:
+            opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.ppo.max_grad_norm)
-        opt.step()
+        for opt, net in nets:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.ppo.max_grad_norm)
+            opt.step()
 
     # ------------------------------------------------------------------- loop
     def train_update(self) -> dict[str, float]:

@@ -114,7 +114,8 @@ class GrowingIndex:
 
     New states in regions the centroids do not cover all land in a few lists, which every
     query near them must then scan; when a search scans more than ``MAX_SCAN_RATIO`` times
-    the points of ``nprobe`` average lists (faiss counts them), the next sync retrains. Low-dimensional states need few probes, the
+    the points of ``nprobe`` average lists (faiss counts them), the next sync retrains, at
+    most once per eighth of the index added. Low-dimensional states need few probes, the
     games' 380-dim observations the most. (Routing high-dimensional points through a PCA
     subspace with exact re-ranking was measured and dropped: on YouShallNotPass states it
     lost recall for little speed, docs/performance.md.)
@@ -143,7 +144,10 @@ class GrowingIndex:
         if faiss is None or buffer.size < self.exact_below:
             self.index = None
             return
-        stale = buffer.total - self.trained_total >= self.trained_size or self.scan_ratio > MAX_SCAN_RATIO
+        added = buffer.total - self.trained_total
+        # over-scanning retrains early, but at most once per eighth of the index added (a retraining costs
+        # ~20 searches at 10^6 x 111 dims)
+        stale = added >= self.trained_size or (self.scan_ratio > MAX_SCAN_RATIO and 8 * added >= self.trained_size)
         if self.index is None or stale:
             self._rebuild(buffer.ordered(), buffer.first_id)
             self.trained_total = buffer.total
