@@ -41,11 +41,13 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # issue 4: memory of a 5M-step IMAP-PC run (history cap 1e6 honoured; rss_mb in metrics.csv)
     "pc-5m": [("hopper-pc-5m-s0", ["--task", "hopper", "--victim", "zoo:PPO/hopper", "--method", "pc", "--seed", "0",
                                    "--steps", str(5_000_000)])],
-    # issue 5: YouShallNotPass, AP-MARL vs IMAP-PC+BR, 3M steps, 2 seeds
+    # issue 5: YouShallNotPass, AP-MARL vs IMAP-PC+BR, 3M steps, 2 seeds. PC history cap 1e5 (SPEC's
+    # choices: 1e4 … 3e6): two 380-dim histories of 1e6 states cost ~35 s per update on 2 cores
     "ysnp": [
         (f"ysnp-{m}{'-br' if m == 'pc' else ''}-s{seed}",
          ["--task", "you-shall-not-pass", "--method", m, "--schedule", "br" if m == "pc" else "const",
-          "--seed", str(seed), "--steps", str(3_000_000), "--eval-episodes", "200"])
+          "--seed", str(seed), "--steps", str(3_000_000), "--eval-episodes", "200",
+          *(["--pc-capacity", "100000"] if m == "pc" else [])])
         for seed in (0, 1) for m in ("ap-marl", "pc")
     ],
 }

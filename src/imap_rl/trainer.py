@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -18,10 +19,22 @@ import torch
 from .adversary import Adversary
 from .bonuses import METHODS, BonusBatch, BonusConfig, IntrinsicBonus
 from .errors import ImapError
-from .ppo import (GaussianPolicy, PPOConfig, ReturnNormalizer, RunningMeanStd, critic, entropy, explained_variance,
-                  gae, log_prob, make_adam, minibatches, policy_loss)
-from .schedules import SCHEDULES, Schedule
 from .evaluate import make_threat
+from .ppo import (
+    GaussianPolicy,
+    PPOConfig,
+    ReturnNormalizer,
+    RunningMeanStd,
+    critic,
+    entropy,
+    explained_variance,
+    gae,
+    log_prob,
+    make_adam,
+    minibatches,
+    policy_loss,
+)
+from .schedules import SCHEDULES, Schedule
 from .tasks import resolve_task
 from .threats import THREATS, SlotThreat, ThreatEnv
 
@@ -114,7 +127,7 @@ class AttackConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "AttackConfig":
+    def from_dict(cls, d: dict[str, Any]) -> AttackConfig:
         d = dict(d)
         ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
         bonus = BonusConfig(**d.pop("bonus", {}))
@@ -213,7 +226,7 @@ class Trainer:
         T, n = batch["r"].shape
         if not self.bonus.active:
             return np.zeros((T, n))
-        flat = lambda a: a.reshape(T * n, -1)  # noqa: E731
+        flat = lambda a: a.reshape(T * n, -1)
         obs = torch.from_numpy(flat(batch["obs"]))
         mean = log_std = None
         if self.bonus.divergence is not None:  # only D reads the behaviour policy

@@ -18,6 +18,7 @@ Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are han
 """
 from __future__ import annotations
 
+import itertools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -70,7 +71,7 @@ class DirectStepper:
         else:
             bounds = np.linspace(0, len(datas), self.threads + 1).astype(int)
             list(self._pool.map(lambda b: self._simulate(datas[b[0]:b[1]], actions[b[0]:b[1]]),
-                                zip(bounds[:-1], bounds[1:])))
+                                itertools.pairwise(bounds)))
         after = self._xy(datas)
         vel = (after - before) / self.dt
         qpos = np.array([d.qpos for d in datas])
