@@ -68,6 +68,7 @@ def test_run_dir_contents(tmp_path):
     ({"eps": 0.0}, "--eps must be > 0"), ({"eps": -1.0}, "--eps must be > 0"),
     ({"steps": 1000}, "less than one update"), ({"threat": "reward"}, "unknown threat"),
     ({"task": "pogo"}, "unknown task"), ({"victim": "zoo:PPO/ant"}, "expects 111-dim observations"),
+    ({"sim_threads": 0}, "--sim-threads must be"),
 ])
 def test_bad_config_writes_nothing(tmp_path, kw, msg):
     with pytest.raises(ImapError, match=msg):
