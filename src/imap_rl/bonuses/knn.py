@@ -130,7 +130,6 @@ class GrowingIndex:
         self.trained_size = 0  # live points when the index was last trained …
         self.trained_total = 0  # … and points ever added by then
         self.trainings = 0
-        self._coarse = None  # (points, distances, lists) of the last sync's new points
 
     @property
     def backend(self) -> str:
@@ -153,17 +152,11 @@ class GrowingIndex:
             self._rebuild(buffer.ordered(), buffer.first_id)
             self.trained_total = buffer.total
             return
-        x = np.ascontiguousarray(new, np.float32)
-        ids = np.arange(buffer.total - len(new), buffer.total, dtype=np.int64)
         with faiss_threads():
             if buffer.first_id > 0:
                 self.index.remove_ids(faiss.IDSelectorRange(0, buffer.first_id))  # evicted by the FIFO
-            # the new points are also the next queries: their nprobe nearest lists serve both the add
-            # (the nearest one) and the search, so the coarse quantizer runs once
-            coarse_d, coarse_l = self._quantizer.search(x, self.nprobe)
-            nearest = np.ascontiguousarray(coarse_l[:, 0])  # held here: swig_ptr keeps no reference
-            self.index.add_core(len(x), faiss.swig_ptr(x), faiss.swig_ptr(ids), faiss.swig_ptr(nearest))
-        self._coarse = (new, coarse_d, coarse_l)
+            self.index.add_with_ids(np.ascontiguousarray(new, np.float32),
+                                    np.arange(buffer.total - len(new), buffer.total, dtype=np.int64))
 
     def _rebuild(self, points: np.ndarray, first_id: int) -> None:
         n = len(points)
@@ -181,7 +174,7 @@ class GrowingIndex:
         with faiss_threads():
             index.train(np.ascontiguousarray(sample, np.float32))
             index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
-        self.index, self.trained_size, self.scan_ratio, self._coarse = index, n, 1.0, None
+        self.index, self.trained_size, self.scan_ratio = index, n, 1.0
         self.trainings += 1
         self._quantizer = quantizer  # keep the quantizer alive as long as the index
         self._calibrate(points, points[older:], rng)
@@ -211,13 +204,8 @@ class GrowingIndex:
             return knn_distances(queries, points, k)
         stats = faiss.cvar.indexIVF_stats
         stats.reset()
-        coarse, self._coarse = self._coarse, None
         with faiss_threads():
-            if coarse is not None and coarse[0] is queries:
-                d2, ids = self.index.search_preassigned(np.ascontiguousarray(queries, np.float32), k, coarse[2],
-                                                        coarse[1])
-            else:
-                d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
+            d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
         expected = len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
         self.scan_ratio = stats.ndis / max(expected, 1.0)
         short = (ids < 0).any(1)  # probed lists held fewer than k points: answer those exactly
