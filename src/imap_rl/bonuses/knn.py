@@ -107,16 +107,16 @@ class GrowingIndex:
     so the index always mirrors the FIFO contents.
 
     Each (re)training also calibrates ``nprobe``: the fewest probed lists (1, 2, 4, …, at
-    most ``nprobe``) whose recall@k and Spearman ρ of the bonuses reach ``TARGET_RECALL`` and ``TARGET_RHO``
-    against exact search, for a
-    sample of the newest eighth of the points, which the centroids are trained without (as
-    the batches that arrive after a training are).
+    most ``nprobe``) whose recall@k and Spearman ρ of the bonuses reach ``TARGET_RECALL``
+    and ``TARGET_RHO`` against exact search, for a sample of the newest eighth of the
+    points, which the centroids are trained without (as the batches that arrive after a
+    training are). Low-dimensional states need few probes, the games' 380-dim observations
+    the most.
 
     New states in regions the centroids do not cover all land in a few lists, which every
     query near them must then scan; when a search scans more than ``MAX_SCAN_RATIO`` times
     the points of ``nprobe`` average lists (faiss counts them), the next sync retrains, at
-    most once per eighth of the index added. Low-dimensional states need few probes, the
-    games' 380-dim observations the most. (Routing high-dimensional points through a PCA
+    most once per eighth of the index added. (Routing high-dimensional points through a PCA
     subspace with exact re-ranking was measured and dropped: on YouShallNotPass states it
     lost recall for little speed, docs/performance.md.)
     """
@@ -174,15 +174,15 @@ class GrowingIndex:
         with faiss_threads():
             index.train(np.ascontiguousarray(sample, np.float32))
             index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
-        self.index, self.trained_size, self.scan_ratio = index, n, 1.0
+        self.index, self.trained_size = index, n
         self.trainings += 1
         self._quantizer = quantizer  # keep the quantizer alive as long as the index
         self._calibrate(points, points[older:], rng)
         self.scan_ratio = 1.0  # the calibration's searches are no evidence of stale centroids
 
     def _calibrate(self, points: np.ndarray, recent: np.ndarray, rng: np.random.Generator) -> None:
-        """The fewest probes (powers of two up to ``max_nprobe``) with recall@k ≥ TARGET_RECALL
-        for points the centroids were not trained on (``recent``, the newest ones)."""
+        """The fewest probes (powers of two up to ``max_nprobe``) reaching TARGET_RECALL and
+        TARGET_RHO for points the centroids were not trained on (``recent``, the newest ones)."""
         probe = np.ascontiguousarray(recent[rng.choice(len(recent), min(len(recent), CALIBRATION_QUERIES),
                                                        replace=False)], np.float32)
         exact = knn_distances(probe, points, self.k)
