@@ -7,19 +7,35 @@ Run directories go to ``runs/experiments/<grid>/<name>`` (not committed: checkpo
 large); a finished run has ``evaluation.json``, an unfinished one is resumed with
 ``imap-rl attack --resume``. After every finished run the grid's ``results.md`` and
 ``results.json`` under ``experiments/<grid>/`` are rewritten atomically.
+
+Runs that outlive a session: every ``--carry-every`` minutes (and when the grid stops) the
+latest checkpoint of each unfinished run is copied, without its kNN histories, to
+``experiments/<grid>/carry/<name>/`` (config.json, metrics.csv, checkpoint.pt; about 1 MB),
+which is small enough to commit. A fresh checkout with no run directory restores the run
+from there and resumes it. What does not carry over: the SC/PC reference histories (they
+restart empty and refill from the next updates; at the ysnp cap of 10^5 states that takes
+12 updates) and the environments' MuJoCo states (they restart on any resume anyway).
 """
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
+import shutil
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from imap_rl.io import atomic_write_bytes
+from imap_rl.rundir import RunDir
+from imap_rl.trainer import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parent
 RUNS = ROOT.parent / "runs" / "experiments"
@@ -69,10 +85,88 @@ def _claim(lock: Path) -> bool:
     return True
 
 
+CARRY_FILES = ("config.json", "metrics.csv")
+
+
+def _carry_dir(grid: str, name: str) -> Path:
+    return ROOT / grid / "carry" / name
+
+
+def save_carry(grid: str, name: str) -> bool:
+    """Copy the latest checkpoint of an unfinished run, without kNN histories, to the committed carry folder."""
+    run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
+    ckpt = run_dir / "checkpoint.pt"
+    if (run_dir / "evaluation.json").exists() or not ckpt.exists():
+        return False
+    if (carry / "checkpoint.pt").exists() and (carry / "checkpoint.pt").stat().st_mtime >= ckpt.stat().st_mtime:
+        return False  # nothing newer
+    d = torch.load(ckpt, map_location="cpu", weights_only=True)
+    state = d["state"]
+    for key, part in state.get("bonus", {}).items():
+        if key.startswith("coverage.") and "data" in part:  # the FIFO history: restart it empty
+            part["data"] = part["data"][:0].clone()
+    update = int(state["update"])
+    staging = carry.with_name(f".{name}.staging")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    for f in CARRY_FILES:
+        if (run_dir / f).exists():
+            shutil.copy2(run_dir / f, staging / f)
+    RunDir(staging).truncate_metrics(update, METRIC_FIELDS)  # rows the checkpoint covers
+    buf = io.BytesIO()
+    torch.save(d, buf)
+    atomic_write_bytes(staging / "checkpoint.pt", buf.getvalue())
+    old = carry.with_name(f".{name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if carry.exists():
+        carry.rename(old)
+    staging.rename(carry)
+    shutil.rmtree(old, ignore_errors=True)
+    return True
+
+
+def restore_carry(grid: str, name: str) -> bool:
+    """A run with no run directory here but a carried checkpoint: rebuild the run directory from it."""
+    run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
+    if (run_dir / "config.json").exists() or not (carry / "checkpoint.pt").exists():
+        return False
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for f in (*CARRY_FILES, "checkpoint.pt"):
+        if (carry / f).exists():
+            shutil.copy2(carry / f, run_dir / f)
+    return True
+
+
+def _carry_loop(grid: str, every_s: float, stop: threading.Event) -> None:
+    while not stop.wait(every_s):
+        carry_all(grid)
+
+
+def carry_all(grid: str) -> None:
+    for name, _ in GRIDS[grid]:
+        try:
+            if save_carry(grid, name):
+                print(time.strftime("%H:%M:%S"), f"{name}: carried", flush=True)
+        except Exception as exc:  # a checkpoint being replaced at that instant: try again next round
+            print(time.strftime("%H:%M:%S"), f"{name}: carry failed ({exc})", flush=True)
+        if (RUNS / grid / name / "evaluation.json").exists():
+            shutil.rmtree(_carry_dir(grid, name), ignore_errors=True)  # finished: its results are in the table
+
+
+def _committed_rows(grid: str) -> dict[str, dict]:
+    """The rows of the committed results table (finished runs, also in a checkout without run directories)."""
+    path = ROOT / grid / "results.json"
+    return {r["name"]: r for r in json.loads(path.read_text())} if path.exists() else {}
+
+
 def run_one(grid: str, name: str, args: list[str]) -> str:
     run_dir = RUNS / grid / name
     if (run_dir / "evaluation.json").exists():
         return f"{name}: done before"
+    if name in _committed_rows(grid):
+        return f"{name}: done before (row in experiments/{grid}/results.json; its run directory is elsewhere)"
+    if restore_carry(grid, name):
+        print(time.strftime("%H:%M:%S"), f"{name}: restored from {_carry_dir(grid, name)}", flush=True)
     log = RUNS / grid / f"{name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     lock = RUNS / grid / f"{name}.lock"
@@ -93,9 +187,12 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
 
 def table(grid: str) -> None:
     rows = []
+    committed = _committed_rows(grid)
     for name, _ in GRIDS[grid]:
         path = RUNS / grid / name / "evaluation.json"
         if not path.exists():
+            if name in committed:  # finished in an earlier checkout: keep its row
+                rows.append(committed[name])
             continue
         ev = json.loads(path.read_text())
         c = ev["config"]
@@ -164,15 +261,26 @@ def main() -> None:
     p.add_argument("grid", choices=sorted(GRIDS))
     p.add_argument("--table", action="store_true", help="only rebuild the results table")
     p.add_argument("--parallel", type=int, default=2)
+    p.add_argument("--carry-every", type=float, default=10.0, metavar="MIN",
+                   help="minutes between copies of unfinished runs' checkpoints to experiments/<grid>/carry/")
+    p.add_argument("--carry", action="store_true", help="only copy the unfinished runs' checkpoints once, then exit")
     args = p.parse_args()
     if args.table:
         return table(args.grid)
-    with ThreadPoolExecutor(args.parallel) as pool:
-        futures = [pool.submit(run_one, args.grid, n, a) for n, a in GRIDS[args.grid]]
-        for f in futures:
-            result = f.result()
-            print(time.strftime("%H:%M:%S"), result, flush=True)
-            table(args.grid)
+    if args.carry:
+        return carry_all(args.grid)
+    stop = threading.Event()
+    threading.Thread(target=_carry_loop, args=(args.grid, 60 * args.carry_every, stop), daemon=True).start()
+    try:
+        with ThreadPoolExecutor(args.parallel) as pool:
+            futures = [pool.submit(run_one, args.grid, n, a) for n, a in GRIDS[args.grid]]
+            for f in futures:
+                result = f.result()
+                print(time.strftime("%H:%M:%S"), result, flush=True)
+                table(args.grid)
+    finally:
+        stop.set()
+        carry_all(args.grid)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,80 @@
+"""experiments/grid.py: an unfinished run survives a fresh checkout through its carried checkpoint."""
+import csv
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import torch
+
+from imap_rl.attack import attack
+from imap_rl.ppo import PPOConfig
+from imap_rl.trainer import AttackConfig
+
+GRID = Path(__file__).resolve().parents[1] / "experiments" / "grid.py"
+
+
+def load_grid(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("grid_under_test", GRID)
+    grid = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(grid)
+    monkeypatch.setattr(grid, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(grid, "ROOT", tmp_path / "experiments")
+    monkeypatch.setitem(grid.GRIDS, "t", [("pc-run", [])])
+    return grid
+
+
+def rows(path):
+    with Path(path).open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_carry_drops_histories_and_resumes_in_a_fresh_checkout(tmp_path, monkeypatch):
+    grid = load_grid(tmp_path, monkeypatch)
+    run_dir = tmp_path / "runs" / "t" / "pc-run"
+    cfg = AttackConfig(method="pc", steps=1024 * 3, envs=8, steps_per_update=1024, eval_episodes=2, eval_envs=2,
+                       checkpoint_every=1, ppo=PPOConfig(minibatch=256, epochs=2))
+    attack(cfg, run_dir=run_dir)
+    # make it look interrupted after update 2: checkpoint of update 2, one metrics row beyond it
+    (run_dir / "evaluation.json").unlink()
+    (run_dir / "adversary.pt").unlink()
+    cfg2 = AttackConfig(**{**cfg.__dict__, "steps": 1024 * 2})
+    attack(cfg2, run_dir=tmp_path / "two")
+    (run_dir / "checkpoint.pt").write_bytes((tmp_path / "two" / "checkpoint.pt").read_bytes())
+    full = torch.load(run_dir / "checkpoint.pt", weights_only=True)["state"]
+    assert len(full["bonus"]["coverage.0"]["data"]) == 2048
+
+    assert grid.save_carry("t", "pc-run")
+    carry = tmp_path / "experiments" / "t" / "carry" / "pc-run"
+    assert sorted(p.name for p in carry.iterdir()) == ["checkpoint.pt", "config.json", "metrics.csv"]
+    light = torch.load(carry / "checkpoint.pt", weights_only=True)["state"]
+    assert light["update"] == 2 and len(light["bonus"]["coverage.0"]["data"]) == 0
+    assert int(light["bonus"]["coverage.0"]["total"]) == 2048
+    assert all(torch.equal(light["actor"][k], v) for k, v in full["actor"].items())  # the learner is kept whole
+    assert [r["update"] for r in rows(carry / "metrics.csv")] == ["1", "2"]  # cut back to the checkpoint
+    assert not grid.save_carry("t", "pc-run")  # nothing newer
+
+    # a fresh checkout: no run directory; the grid restores it and the run resumes at update 3
+    shutil.rmtree(tmp_path / "runs")
+    assert grid.restore_carry("t", "pc-run")
+    assert not grid.restore_carry("t", "pc-run")  # never over an existing run directory
+    _, result = attack(resume=run_dir)
+    assert [r["update"] for r in rows(run_dir / "metrics.csv")] == ["1", "2", "3"]
+    assert json.loads((run_dir / "evaluation.json").read_text())["results"]["adversary"]["returns"]
+    grid.carry_all("t")  # finished: its carry folder goes
+    assert not carry.exists()
+
+
+def test_runs_finished_in_an_earlier_checkout_keep_their_rows(tmp_path, monkeypatch):
+    grid = load_grid(tmp_path, monkeypatch)
+    out = tmp_path / "experiments" / "t"
+    out.mkdir(parents=True)
+    row = {"name": "pc-run", "task": "hopper", "victim": "v", "method": "pc", "schedule": "const", "seed": 0,
+           "steps": 1024, "clean": 10.0, "random": 9.0, "adversary": 5.0, "adversary_std": 1.0, "episodes": 2,
+           "asr": {"none": None, "random": None, "adversary": None}, "asr_ci95": None, "train_minutes": 1.0}
+    (out / "results.json").write_text(json.dumps([row]))
+    assert "done before" in grid.run_one("t", "pc-run", ["--method", "pc"])  # not trained again
+    assert not (tmp_path / "runs" / "t" / "pc-run").exists()
+    grid.table("t")  # rebuilding the table keeps the committed row
+    assert json.loads((out / "results.json").read_text()) == [row]
+    assert "| pc-run |" in (out / "results.md").read_text()
