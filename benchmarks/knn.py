@@ -3,12 +3,13 @@
 For histories of 1e4, 1e5, 1e6 and 3e6 states (dims 11, 17, 111) it runs the PC bonus as
 training does — a full FIFO history, then updates that each add a batch of 8192 new states
 (evicting as many) and score them — with the automatic backend of
-:class:`imap_rl.bonuses.PolicyCoverage` (exact torch search below 2e4 points, faiss IVF
-above, routed in a 64-dim PCA subspace with exact re-ranking above 128 dims; the number of
-probed IVF lists is calibrated at each (re)training to recall@10 ≥ 0.97). It prints, per
-size and dim:
+:class:`imap_rl.bonuses.PolicyCoverage` (exact faiss search below 10^4 points, faiss IVF
+above; the number of probed IVF lists is calibrated at each (re)training to recall@10 ≥ 0.96
+and ρ ≥ 0.99). All the work is timed in the foreground here; in training the search runs
+in a background thread during collection (``benchmarks/throughput.py`` measures that). It
+prints, per size and dim:
 
-* ``update s``: wall time of one bonus update (add, evict, index sync, search), mean of 3;
+* ``update s``: wall time of one bonus update (search, add, evict, index update), mean of 3;
 * ``build s``: one (re)training of the IVF index at that size, and ``retrain/upd`` the
   same amortised over the updates between two retrainings (one per full FIFO turnover);
 * ``retrained``: early retrainings during the timed updates (a search scanned more than
@@ -58,9 +59,10 @@ def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int
     for u in range(updates):
         new = pts[size + u * BATCH: size + (u + 1) * BATCH]
         t0 = time.perf_counter()
-        pc.history.add(new)
-        pc.index.sync(pc.history, new)
-        d_approx = pc.index.search(new, pc.history.view(), k + 1)
+        pc.begin(len(new))
+        pc.feed(new)
+        d_approx = pc.finish_distances()
+        pc.wait()  # the index update (eviction, insertion, any retraining) is part of the cost
         times.append(time.perf_counter() - t0)
     sub = np.linspace(0, BATCH - 1, min(exact_queries, BATCH)).astype(int)
     t0 = time.perf_counter()

@@ -11,8 +11,11 @@ and prints the ratios b/a and b/c and the time split of one update (collect / bo
 
 It then times IMAP-PC updates with a full 10^6-state history (the PC cap; prefilled with
 synthetic trajectories, or with ``--history RUN_DIR`` the real history of a finished PC run
-on the same task) and prints the bonus's share of the update, and with ``--workers N``
-also our trainer with the environments split over N processes.
+on the same task), with the kNN search after collection and in the background worker
+(the default: it searches while the simulation runs and updates the index during the PPO
+update), and prints the bonus's share of the update (the time the update waits for it)
+and how much the background work slows the collection; with ``--workers N`` also our
+trainer with the environments split over N processes.
 
     python benchmarks/throughput.py                 # default budget (about 10 minutes per task)
     python benchmarks/throughput.py --steps 65536 --tasks hopper
@@ -28,6 +31,7 @@ import numpy as np
 import torch
 from _states import run_history, trajectories
 
+from imap_rl.bonuses import BonusConfig
 from imap_rl.evaluate import make_threat
 from imap_rl.tasks import get_task
 from imap_rl.trainer import AttackConfig, Trainer, build_training_threat
@@ -51,23 +55,35 @@ def raw_simulation(task_name: str, n_envs: int, steps: int) -> float:
 
 
 def ours(task_name: str, method: str, n_envs: int, steps: int, *, workers: int = 1, sim_threads: int = 1,
-         history: np.ndarray | None = None) -> tuple[float, dict[str, float]]:
-    """Steps/s of our trainer and its mean update split; ``history`` prefills the PC history."""
+         history: np.ndarray | None = None, pc_background: bool = True) -> tuple[float, dict[str, float]]:
+    """Steps/s of our trainer and its mean update split; ``history`` prefills the PC history.
+
+    Timed by the wall clock over the updates, including the wait for the last update's
+    background index update (PC), so work moved off the critical path is still counted."""
     cfg = AttackConfig(task=task_name, victim=f"zoo:PPO/{task_name}", method=method, envs=n_envs,
                        steps=max(steps, 8192), eval_episodes=0, workers=workers,
-                       sim_threads=sim_threads)
+                       sim_threads=sim_threads, bonus=BonusConfig(pc_background=pc_background))
     threat = build_training_threat(cfg)
     trainer = Trainer(cfg, threat)
     trainer.train_update()  # warm-up: first reset, allocator, faiss
+    trainer.train_update()  # … and the first streamed PC batch
+    coverage = [est for _, _, est in trainer.bonus.coverage]
     if history is not None:
-        (_, _, pc), = trainer.bonus.coverage
+        pc, = coverage
+        pc.wait()
         pc.history.add(history[-pc.history.capacity:])
         pc.index.sync(pc.history, history[:0])  # the (re)training is amortised: see benchmarks/knn.py
+        trainer.train_update()  # the first batch after the prefill (its states are new to the history)
+        pc.wait()
+    t0 = time.perf_counter()
     rows = [trainer.train_update() for _ in range(max(1, steps // cfg.steps_per_update))]
+    for est in coverage:
+        est.wait()
+    wall = time.perf_counter() - t0
     threat.close()
-    total = sum(r[k] for r in rows for k in SPLIT)
     split = {k: sum(r[k] for r in rows) / len(rows) for k in SPLIT}
-    return len(rows) * cfg.steps_per_update / total, split
+    split["wall"] = wall / len(rows)
+    return len(rows) * cfg.steps_per_update / wall, split
 
 
 def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool) -> float:
@@ -92,7 +108,7 @@ def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool) -> float:
 
 
 def _split(s: dict[str, float]) -> str:
-    tot = sum(s.values())
+    tot = s["wall"]
     return (f"update {tot:.2f} s: collect {100 * s['t_collect'] / tot:.0f} % / bonus {100 * s['t_bonus'] / tot:.0f} % "
             f"/ learn {100 * s['t_learn'] / tot:.0f} %")
 
@@ -104,8 +120,8 @@ def main() -> None:
     p.add_argument("--envs", type=int, default=64, help="environments of (a), (b) and (c)")
     p.add_argument("--sb3-envs", type=int, default=None, help="n_envs of SB3 (default: --envs)")
     p.add_argument("--pc-updates", type=int, default=3, help="timed IMAP-PC updates with a 10^6-state history (0: skip)")
-    p.add_argument("--history", type=Path, default=None,
-                   help="prefill the PC history from this IMAP-PC run dir (only for its task)")
+    p.add_argument("--history", type=Path, nargs="+", default=[], metavar="RUN_DIR",
+                   help="prefill the PC history from these IMAP-PC run dirs (each for its own task)")
     p.add_argument("--workers", type=int, default=1, help="also time our trainer with the envs in N processes")
     p.add_argument("--sim-threads", type=int, default=1, help="also time our trainer with N MuJoCo threads")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
@@ -126,13 +142,16 @@ def main() -> None:
         if args.pc_updates:
             obs_dim = make_threat(task, f"zoo:PPO/{task}", 1).obs_dim
             hist = None
-            if args.history is not None and json.loads((args.history / "config.json").read_text())["config"]["task"] == task:
-                hist = run_history(args.history)
-                r["pc_history_source"] = str(args.history)
+            for run_dir in args.history:
+                if json.loads((run_dir / "config.json").read_text())["config"]["task"] == task:
+                    hist = run_history(run_dir)
+                    r["pc_history_source"] = str(run_dir)
             if hist is None:
                 hist = trajectories(1_000_000, obs_dim, np.random.default_rng(0))
                 r["pc_history_source"] = "synthetic"
-            r["ours_pc_1e6"], r["split_pc_1e6"] = ours(task, "pc", args.envs, args.pc_updates * 8192, history=hist)
+            for bg, key in ((False, "pc_1e6_foreground"), (True, "pc_1e6")):
+                r[f"ours_{key}"], r[f"split_{key}"] = ours(task, "pc", args.envs, args.pc_updates * 8192, history=hist,
+                                                           pc_background=bg)
             r["pc_history_size"] = len(hist)
         out[task] = r
         print(f"\n{task} (zoo PPO victim, observation threat, {args.envs} envs; SB3 {sb3_envs} envs; "
@@ -155,10 +174,14 @@ def main() -> None:
             print(f"  ratios {m:10s}: b/a {b / r['raw_sim']:.2f}   b/c(defaults) {b / r['sb3_defaults']:.2f}   "
                   f"b/c(ours) {b / r['sb3_ours']:.2f}")
         if "ours_pc_1e6" in r:
-            s = r["split_pc_1e6"]
-            print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({r['pc_history_source']}): "
-                  f"{r['ours_pc_1e6']:.0f} steps/s, {_split(s)}; bonus share "
-                  f"{100 * s['t_bonus'] / sum(s.values()):.1f} %")
+            print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({r['pc_history_source']}):")
+            sa = r["split_sa-rl"]
+            for key, label in (("pc_1e6_foreground", "kNN after collection"), ("pc_1e6", "kNN in the background")):
+                s = r[f"split_{key}"]
+                extra = s["wall"] - sa["wall"] - (s["t_learn"] - r["split_pc"]["t_learn"])
+                print(f"    {label:22s} {r[f'ours_{key}']:6.0f} steps/s, {_split(s)}; bonus share "
+                      f"{100 * s['t_bonus'] / s['wall']:.1f} % (collect {s['t_collect'] - sa['t_collect']:+.2f} s vs "
+                      f"SA-RL; update {extra / s['wall']:+.0%} over SA-RL beyond PC's second critic)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=float) + "\n")

@@ -157,15 +157,59 @@ def test_ivf_calibrates_the_probes_to_the_target_recall():
     assert np.mean(np.isclose(got, want, rtol=1e-4)) > 0.9
 
 
-def test_ivf_retrains_early_when_new_states_crowd_a_few_lists():
+@pytest.mark.parametrize("crowded", [False, True])
+def test_ivf_retrains_early_when_new_states_crowd_a_few_lists(crowded):
     rng = np.random.default_rng(7)
     pc = PolicyCoverage(8, k=5, capacity=100_000, exact_below=2_000, nprobe=2)
     for _ in range(3):
         pc(rng.normal(size=(3000, 8)).astype(np.float32))
     trainings = pc.index.trainings
     # a tight cluster far from every centroid: all of it lands in one list that every query scans
-    # (sizes chosen so that the history does not double: trained at 6000 points, 11500 at the end)
-    pc((50 + 0.1 * rng.normal(size=(2000, 8))).astype(np.float32))
-    assert pc.index.scan_ratio > 4 and pc.index.trainings == trainings
-    pc(rng.normal(size=(500, 8)).astype(np.float32))
-    assert pc.index.trainings == trainings + 1  # retrained before this search
+    # (sizes chosen so that the history does not double: trained at 6000 points, 11000 at the end)
+    new = 50 + 0.1 * rng.normal(size=(2000, 8)) if crowded else rng.normal(size=(2000, 8))
+    pc(new.astype(np.float32))
+    # the index update after this batch's search retrains only when the search over-scanned
+    assert pc.index.trainings == trainings + crowded
+    assert pc.index.index.ntotal == 11_000
+
+
+def _streamed(pc, batch, chunk=700):
+    pc.begin(len(batch))
+    for i in range(0, len(batch), chunk):
+        pc.feed(batch[i:i + chunk])
+    return pc.finish()
+
+
+def test_streamed_pc_equals_the_one_call_bonus_and_keeps_the_fifo():
+    rng = np.random.default_rng(8)
+    one = PolicyCoverage(8, k=5, capacity=12_000, exact_below=3_000, nprobe=64)
+    streamed = PolicyCoverage(8, k=5, capacity=12_000, exact_below=3_000, nprobe=64)
+    compared = 0
+    for step in range(14):  # exact at first, then IVF; the FIFO fills at step 6 and turns over
+        batch = (rng.normal(size=(2000, 8)) + 0.05 * step).astype(np.float32)
+        want = one(batch)
+        got = _streamed(streamed, batch)
+        streamed.wait()
+        np.testing.assert_array_equal(streamed.history.ordered(), one.history.ordered())
+        assert streamed.history.total == one.history.total
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)  # chunking changes nothing
+        compared += one.index.backend == "ivf"
+        assert streamed.index.index is None or streamed.index.index.ntotal == streamed.history.size
+    assert compared >= 8 and streamed.index.backend == "ivf" and streamed.index.trainings >= 3
+    exact = particle_bonus(batch, streamed.history.view(), 5)  # approximate as calibrated: rank-faithful
+    rank = lambda x: np.argsort(np.argsort(x))
+    assert np.corrcoef(rank(got), rank(exact))[0, 1] >= 0.99 and np.mean(np.isclose(got, exact, rtol=1e-4)) > 0.8
+
+
+def test_streamed_pc_state_round_trip_waits_for_the_worker():
+    rng = np.random.default_rng(9)
+    pc = PolicyCoverage(4, k=3, capacity=5_000, exact_below=1_000)
+    for _ in range(4):
+        _streamed(pc, rng.normal(size=(1500, 4)).astype(np.float32))
+    d = pc.state_dict()  # waits for the pending index update
+    other = PolicyCoverage(4, k=3, capacity=5_000, exact_below=1_000)
+    other.load_state_dict(d)
+    batch = rng.normal(size=(1500, 4)).astype(np.float32)
+    np.testing.assert_allclose(_streamed(other, batch), _streamed(pc, batch), rtol=1e-5)
+    with pytest.raises(RuntimeError, match="without begin"):
+        pc.finish()

@@ -7,6 +7,7 @@ adversary and its evaluation; an interrupted run resumes from its last checkpoin
 """
 from __future__ import annotations
 
+import copy
 import time
 from collections import deque
 from collections.abc import Callable
@@ -198,6 +199,15 @@ class Trainer:
         buf: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "act", "logp", "r", "term", "trunc", "next",
                                                             "vnext", "vstart")}
         episodes = []
+        # PC points of a batch are normalised with the statistics as they stood when its collection
+        # began (the first batch: as they stand at its end), so that the background kNN worker can
+        # search them while the simulation runs (bonuses/coverage.py)
+        pc_rms = None
+        if self.bonus.method == "pc" and self.update_idx > 0:  # RunningMeanStd.update rebinds: frozen copies
+            pc_rms = (copy.copy(self.obs_rms), copy.copy(self.victim_rms))
+        stream = pc_rms is not None and self.bonus.streams
+        if stream:
+            self.bonus.begin(T * n)
         for _ in range(T):
             self.obs_rms.update(self._obs)
             x = torch.from_numpy(self._normalize(self.obs_rms, self._obs))
@@ -210,11 +220,15 @@ class Trainer:
                          ("term", out.terminated), ("trunc", out.truncated), ("next", out.next_obs),
                          ("vnext", out.victim_next_obs), ("vstart", out.victim_start_obs)):
                 buf[k].append(v)
+            if stream:
+                self.bonus.feed(self._normalize(pc_rms[0], out.next_obs),
+                                self._normalize(pc_rms[1], out.victim_next_obs) if self.bonus.feeds_victim else None)
             episodes += out.episodes
             self._obs = out.obs
         batch = {k: np.stack(v) for k, v in buf.items()}  # (T, n, ...)
         self.victim_rms.update(batch["vnext"].reshape(T * n, -1))
         batch["episodes"] = episodes
+        batch["pc_rms"], batch["streamed"] = pc_rms, stream
         return batch
 
     # ------------------------------------------------------------- advantages
@@ -232,8 +246,13 @@ class Trainer:
         if self.bonus.divergence is not None:  # only D reads the behaviour policy
             with torch.no_grad():
                 mean, log_std = self.actor(obs)
-        b = BonusBatch(obs=obs, next_obs=self._normalize(self.obs_rms, flat(batch["next"])),
-                       victim_next=self._normalize(self.victim_rms, flat(batch["vnext"])),
+        obs_rms, victim_rms = batch.get("pc_rms") or (self.obs_rms, self.victim_rms)
+        if batch.get("streamed"):  # PC has the states already (fed while collecting)
+            next_obs = victim_next = None
+        else:
+            next_obs, victim_next = (self._normalize(obs_rms, flat(batch["next"])),
+                                     self._normalize(victim_rms, flat(batch["vnext"])))
+        b = BonusBatch(obs=obs, next_obs=next_obs, victim_next=victim_next,
                        victim_start=self._normalize(self.victim_rms, flat(batch["vstart"])), mean=mean, log_std=log_std)
         return self.bonus(b).reshape(T, n)
 

@@ -31,6 +31,9 @@ class BonusConfig:
     """PC: history cap (reference choices 1e4 … 3e6)."""
     xi: float = 0.5
     """Games: weight of the victim's state in SC/PC (ξ; 0 = adversary only)."""
+    pc_background: bool = True
+    """PC: search each batch's states against the history in a background thread while they are
+    collected, and update the index during the PPO update (same bonuses; faster)."""
 
 
 @dataclass
@@ -38,8 +41,8 @@ class BonusBatch:
     """The inputs a bonus may read, flattened over (T·n) transitions, normalised observations."""
 
     obs: torch.Tensor  # s_t of the adversary (where it acted)
-    next_obs: np.ndarray  # s_{t+1} of the adversary
-    victim_next: np.ndarray  # victim's view of s_{t+1}
+    next_obs: np.ndarray | None  # s_{t+1} of the adversary (None when PC was fed while collecting)
+    victim_next: np.ndarray | None  # victim's view of s_{t+1}
     victim_start: np.ndarray  # victim's view of its episode's first state
     mean: torch.Tensor | None  # behaviour policy at s_t (computed only for D)
     log_std: torch.Tensor | None
@@ -63,12 +66,36 @@ class IntrinsicBonus:
             if self.xi > 0:
                 self.coverage.append((self.xi, "victim", make(victim_obs_dim)))
         self.divergence = Divergence(obs_dim, act_dim, hidden, lr, max_grad_norm) if method == "d" else None
+        self._streaming = False
 
     @property
     def active(self) -> bool:
         return self.method not in ("sa-rl", "ap-marl")
 
+    # PC streaming (the trainer feeds each step's states while it collects; see coverage.py)
+    @property
+    def streams(self) -> bool:
+        return self.method == "pc" and self.cfg.pc_background
+
+    def begin(self, n: int) -> None:
+        for _, _, est in self.coverage:
+            est.begin(n)  # type: ignore[union-attr]
+        self._streaming = True
+
+    def feed(self, next_obs: np.ndarray, victim_next: np.ndarray | None) -> None:
+        for _, source, est in self.coverage:
+            est.feed(next_obs if source == "adversary" else victim_next)  # type: ignore[union-attr]
+
+    @property
+    def feeds_victim(self) -> bool:
+        return any(source == "victim" for _, source, _ in self.coverage)
+
     def __call__(self, b: BonusBatch) -> np.ndarray:
+        """The bonuses of a batch; after :meth:`begin` and :meth:`feed` (PC), of the fed states
+        (``b``'s coverage inputs are then not read)."""
+        if self._streaming:
+            self._streaming = False
+            return sum(w * est.finish() for w, _, est in self.coverage)  # type: ignore[union-attr]
         n = len(b.next_obs)
         if self.method in ("sc", "pc"):
             out = np.zeros(n)

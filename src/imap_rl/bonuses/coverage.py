@@ -5,14 +5,28 @@
   ``capacity`` (reference up to 3·10^6).
 
 Points are the adversary's normalised observations, stored as normalised when inserted.
+
+PC can be *streamed*: :meth:`PolicyCoverage.begin`, then :meth:`~PolicyCoverage.feed` the
+batch's points as they are collected, then :meth:`~PolicyCoverage.finish`. Once the history
+is large (IVF backend), the background kNN worker searches each fed chunk against the
+history while the simulation runs; ``finish`` adds the batch's neighbours among itself
+(routed by the same IVF centroids, so the merged answer is that of an index holding
+history and batch) and leaves the index update (eviction, insertion, retraining) to the
+worker, where it overlaps the PPO update. Calling the estimator with a whole batch runs the
+same steps at once, so both give the same bonuses.
 """
 from __future__ import annotations
+
+from concurrent.futures import Future
 
 import numpy as np
 import torch
 
 from .buffer import StateBuffer
-from .knn import EXACT_BELOW, NPROBE, GrowingIndex, bonus_from_distances, particle_bonus
+from .knn import EXACT_BELOW, NPROBE, GrowingIndex, background, bonus_from_distances, knn_distances, particle_bonus
+
+#: Fed points per background search job.
+CHUNK = 1024
 
 
 class StateCoverage:
@@ -43,16 +57,89 @@ class PolicyCoverage:
         self.k = k
         self.history = StateBuffer(capacity, dim)
         self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed, k=k + 1)
+        self._fed: list[np.ndarray] = []
+        self._queued = 0  # fed points already handed to the worker
+        self._jobs: list[Future] = []
+        self._streaming = False
+        self._maintenance: Future | None = None
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
+        """The bonuses of a batch (which joins the history): the streamed path in one call."""
+        self.begin(len(points))
+        self.feed(points)
+        out = self.finish()
+        self.wait()
+        return out
+
+    def _exact(self, points: np.ndarray) -> np.ndarray:
         self.history.add(points)  # Algorithm 1: B = B ∪ D, then the bonus
         self.index.sync(self.history, points)
-        return bonus_from_distances(self.index.search(points, self.history.view(), self.k + 1))
+        return self.index.search(points, self.history.view(), self.k + 1)
+
+    # ------------------------------------------------------------- streaming
+    def begin(self, n: int) -> None:
+        """A batch of ``n`` points will be fed: evict (from the index) what its insertion will evict."""
+        self._fed, self._queued, self._streaming = [], 0, True
+        first = self.history.first_id + max(0, self.history.size + n - self.history.capacity)
+        self._jobs = [background().submit(self.index.evict_below, first)]
+
+    def feed(self, points: np.ndarray) -> None:
+        """The next points of the batch (normalised), in batch order."""
+        self._fed.append(np.ascontiguousarray(points, np.float32))
+        if sum(len(x) for x in self._fed) - self._queued >= CHUNK:
+            self._submit()
+
+    def _submit(self) -> None:
+        pending = np.concatenate(self._fed)[self._queued:]
+        if len(pending):
+            self._jobs.append(background().submit(self.index.search_chunk, pending, self.k + 1))
+            self._queued += len(pending)
+
+    def finish(self) -> np.ndarray:
+        """The bonuses of the fed batch (which joins the history)."""
+        return bonus_from_distances(self.finish_distances())
+
+    def finish_distances(self) -> np.ndarray:
+        """The distances of the fed batch's points to their k + 1 nearest neighbours in history ∪ batch
+        (column 0: the point itself); the batch joins the history."""
+        if not self._streaming:
+            raise RuntimeError("PolicyCoverage.finish() without begin()")
+        self._submit()
+        found = [j.result() for j in self._jobs[1:]]  # [0] is the eviction
+        points = np.concatenate(self._fed)
+        self._fed, self._jobs, self._streaming = [], [], False
+        if not found or any(f is None for f in found):  # exact backend when the batch began
+            self.wait()
+            return self._exact(points)
+        d2 = np.concatenate([f[0] for f in found])
+        ids = np.concatenate([f[1] for f in found])
+        own_d2, own_ids = self.index.search_within(points, self.history.total, self.k + 1)
+        self.index.end_chunks()
+        d2, ids = np.concatenate([d2, own_d2], 1), np.concatenate([ids, own_ids], 1)
+        d2[ids < 0] = np.inf
+        d2.partition(self.k, axis=1)
+        d2 = np.sort(d2[:, :self.k + 1], axis=1)
+        self.history.add(points)
+        short = ~np.isfinite(d2).all(1)  # probed lists held fewer than k + 1 points: answer those exactly
+        if short.any():
+            d2[short] = knn_distances(points[short], self.history.view(), self.k + 1) ** 2
+        self._maintenance = background().submit(self.index.sync, self.history, points)
+        return np.sqrt(np.maximum(d2, 0.0))
+
+    def wait(self) -> None:
+        """Let the worker finish this estimator's index update (before reading or replacing it)."""
+        for j in self._jobs[:1]:
+            j.result()
+        if self._maintenance is not None:
+            self._maintenance.result()
+            self._maintenance = None
 
     def state_dict(self) -> dict[str, torch.Tensor]:
+        self.wait()
         return self.history.state_dict()
 
     def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
+        self.wait()
         self.history.load_state_dict(d)
         self.index = GrowingIndex(self.index.dim, exact_below=self.index.exact_below, nprobe=self.index.max_nprobe,
                                   seed=self.index.seed, k=self.index.k)

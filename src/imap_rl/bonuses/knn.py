@@ -14,7 +14,9 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -28,12 +30,33 @@ except ImportError:  # pragma: no cover - faiss-cpu is a dependency; torch is th
 
 #: OpenMP threads for faiss searches (the machine's cores); torch is set back afterwards.
 FAISS_THREADS = int(os.environ.get("IMAP_RL_FAISS_THREADS", os.cpu_count() or 1))
+#: OpenMP threads of the background kNN worker (it runs beside the simulation and the PPO update).
+BACKGROUND_THREADS = int(os.environ.get("IMAP_RL_BACKGROUND_THREADS", 1))
+
+_worker: ThreadPoolExecutor | None = None
+_worker_lock = threading.Lock()
+
+
+def background() -> ThreadPoolExecutor:
+    """The process's single kNN worker thread: jobs run one at a time, in submission order
+    (so faiss's global search counters and each index see one job at a time)."""
+    global _worker
+    with _worker_lock:
+        if _worker is None:
+            init = (lambda: faiss.omp_set_num_threads(BACKGROUND_THREADS)) if faiss is not None else None
+            _worker = ThreadPoolExecutor(1, thread_name_prefix="imap-rl-knn", initializer=init)
+        return _worker
 
 
 @contextlib.contextmanager
 def faiss_threads() -> Iterator[None]:
     # faiss and torch share one OpenMP runtime: setting faiss's thread count silently changes
-    # torch's too, which slows the small-network updates (design/performance.md).
+    # torch's too, which slows the small-network updates (design/performance.md). The
+    # OpenMP thread count is per calling thread: the background worker keeps its own
+    # (set once when it starts) and must not touch torch's, which is process-wide for MKL.
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     torch_threads = torch.get_num_threads()
     faiss.omp_set_num_threads(FAISS_THREADS)
     try:
@@ -130,6 +153,8 @@ class GrowingIndex:
         self.trained_size = 0  # live points when the index was last trained …
         self.trained_total = 0  # … and points ever added by then
         self.trainings = 0
+        self.removed_below = 0  # ids below this are already evicted from the index
+        self._scanned = self._expected = 0.0  # scan counters of a chunked (streamed) search
 
     @property
     def backend(self) -> str:
@@ -153,8 +178,7 @@ class GrowingIndex:
             self.trained_total = buffer.total
             return
         with faiss_threads():
-            if buffer.first_id > 0:
-                self.index.remove_ids(faiss.IDSelectorRange(0, buffer.first_id))  # evicted by the FIFO
+            self.evict_below(buffer.first_id)
             self.index.add_with_ids(np.ascontiguousarray(new, np.float32),
                                     np.arange(buffer.total - len(new), buffer.total, dtype=np.int64))
 
@@ -176,6 +200,7 @@ class GrowingIndex:
             index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
         self.index, self.trained_size = index, n
         self.trainings += 1
+        self.removed_below = first_id
         self._quantizer = quantizer  # keep the quantizer alive as long as the index
         self._calibrate(points, points[older:], rng)
         self.scan_ratio = 1.0  # the calibration's searches are no evidence of stale centroids
@@ -197,6 +222,49 @@ class GrowingIndex:
             if good or nprobe >= self.max_nprobe:
                 return
             nprobe *= 2
+
+    def evict_below(self, first_id: int) -> None:
+        """Remove the points with ids below ``first_id`` (evicted by the FIFO) from the IVF index."""
+        if self.index is not None and first_id > self.removed_below:
+            with faiss_threads():
+                self.index.remove_ids(faiss.IDSelectorRange(0, first_id))
+            self.removed_below = first_id
+
+    def search_chunk(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Squared distances and ids of the ``k`` nearest indexed points (IVF only; ``None`` while
+        exact). Missing neighbours (probed lists too small) have id -1. Scan counts add up over
+        the chunks of a batch until :meth:`end_chunks`."""
+        if self.index is None:
+            return None
+        stats = faiss.cvar.indexIVF_stats
+        stats.reset()
+        with faiss_threads():
+            d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
+        self._scanned += stats.ndis
+        self._expected += len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
+        return d2, ids
+
+    def search_within(self, points: np.ndarray, first_id: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """IVF search of ``points`` among themselves, routed by the index's own centroids and
+        ``nprobe``: merged with :meth:`search_chunk` over the indexed points, it is the search of
+        an index holding both (each probed list scanned whole), without adding them first."""
+        own = faiss.IndexIVFFlat(self._quantizer, self.dim, self.index.nlist)
+        own.nprobe = self.index.nprobe
+        stats = faiss.cvar.indexIVF_stats
+        with faiss_threads():
+            own.add_with_ids(np.ascontiguousarray(points, np.float32),
+                             np.arange(first_id, first_id + len(points), dtype=np.int64))
+            stats.reset()
+            found = own.search(np.ascontiguousarray(points, np.float32), k)
+        # scanned as part of the union: crowded lists among the new points count too
+        self._scanned += stats.ndis
+        self._expected += len(points) * own.nprobe * len(points) / own.nlist
+        return found
+
+    def end_chunks(self) -> None:
+        """Close a chunked search: its scan ratio decides an early retraining at the next sync."""
+        self.scan_ratio = self._scanned / max(self._expected, 1.0)
+        self._scanned = self._expected = 0.0
 
     def search(self, queries: np.ndarray, points: np.ndarray, k: int) -> np.ndarray:
         """Distances to the ``k`` nearest live points (exact or IVF)."""
