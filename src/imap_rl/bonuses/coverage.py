@@ -26,7 +26,7 @@ from .buffer import StateBuffer
 from .knn import EXACT_BELOW, NPROBE, GrowingIndex, background, bonus_from_distances, knn_distances, particle_bonus
 
 #: Fed points per background search job.
-CHUNK = 1024
+CHUNK = 2048
 
 
 class StateCoverage:

@@ -113,6 +113,10 @@ NPROBE = 32
 TARGET_RECALL, TARGET_RHO, CALIBRATION_QUERIES = 0.96, 0.99, 256
 #: Retrain early when a search scanned this many times the points of ``nprobe`` average lists.
 MAX_SCAN_RATIO = 4.0
+#: From this dimension on, and when a list is probed by this many queries of a chunk on
+#: average, background searches score each probed list against all its queries in one
+#: matrix product (the games' 380-dim states) instead of faiss's per-query scan.
+GROUPED_FROM_DIM, GROUPED_QUERIES_PER_LIST = 128, 16
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
@@ -236,13 +240,55 @@ class GrowingIndex:
         the chunks of a batch until :meth:`end_chunks`."""
         if self.index is None:
             return None
-        stats = faiss.cvar.indexIVF_stats
-        stats.reset()
-        with faiss_threads():
-            d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
-        self._scanned += stats.ndis
+        queries = np.ascontiguousarray(queries, np.float32)
+        if self.dim >= GROUPED_FROM_DIM and len(queries) * self.index.nprobe >= GROUPED_QUERIES_PER_LIST * self.index.nlist:
+            d2, ids, scanned = self._search_grouped(queries, k)
+        else:
+            stats = faiss.cvar.indexIVF_stats
+            stats.reset()
+            with faiss_threads():
+                d2, ids = self.index.search(queries, k)
+            scanned = stats.ndis
+        self._scanned += scanned
         self._expected += len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
         return d2, ids
+
+    def _search_grouped(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """The IVF search (same probed lists, every point of them scored), list by list: the queries
+        probing a list are scored against it in one matrix product and merged into their running
+        k best. For long vectors this reads each list once per chunk of queries instead of once
+        per query (faiss's per-query scan is memory-bound there: ~5x slower at 380 dims)."""
+        nq, nprobe = len(queries), self.index.nprobe
+        with faiss_threads():
+            _, probes = self._quantizer.search(queries, nprobe)
+        invlists = faiss.extract_index_ivf(self.index).invlists
+        q = torch.from_numpy(queries)
+        q_sq = (q * q).sum(1)
+        best_d = torch.full((nq, k), float("inf"))
+        best_i = torch.full((nq, k), -1, dtype=torch.int64)
+        flat = probes.ravel()
+        order = np.argsort(flat, kind="stable")
+        lists, starts = np.unique(flat[order], return_index=True)
+        scanned = 0
+        for lst, lo, hi in zip(lists.tolist(), starts.tolist(), [*starts[1:].tolist(), len(order)]):
+            n = invlists.list_size(lst) if lst >= 0 else 0
+            if n == 0:
+                continue
+            rows = torch.from_numpy(order[lo:hi] // nprobe)  # each query probes a list at most once
+            x = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_codes(lst), n * self.dim * 4)
+                                 .view(np.float32).reshape(n, self.dim))
+            x_ids = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_ids(lst), n).view(np.int64))
+            d2 = (q_sq[rows, None] + (x * x).sum(1)[None, :] - 2.0 * (q[rows] @ x.T)).clamp_min_(0.0)
+            cand_d = torch.cat([best_d[rows], d2], 1)
+            cand_i = torch.cat([best_i[rows], x_ids.expand(len(rows), n)], 1)
+            top_d, top = cand_d.topk(k, dim=1, largest=False, sorted=False)
+            best_d[rows], best_i[rows] = top_d, cand_i.gather(1, top)
+            scanned += n * len(rows)
+        best_d, srt = best_d.sort(1)
+        ids = best_i.gather(1, srt).numpy()
+        d2 = best_d.numpy()
+        ids[~np.isfinite(d2)] = -1
+        return d2, ids, scanned
 
     def search_within(self, points: np.ndarray, first_id: int, k: int) -> tuple[np.ndarray, np.ndarray]:
         """IVF search of ``points`` among themselves, routed by the index's own centroids and
