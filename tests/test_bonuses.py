@@ -224,8 +224,8 @@ def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch):
     q = rng.normal(size=(1500, 160)).astype(np.float32)
     nprobe, nlist = pc.index.index.nprobe, pc.index.index.nlist
     assert 160 >= knn.GROUPED_FROM_DIM and 1500 * nprobe >= knn.GROUPED_QUERIES_PER_LIST * nlist  # grouped path
-    d_grouped, i_grouped = pc.index.search_chunk(q, 6)
+    d_grouped, i_grouped, _, _ = pc.index.search_chunk(q, 6)
     monkeypatch.setattr(knn, "GROUPED_FROM_DIM", 10**9)
-    d_faiss, i_faiss = pc.index.search_chunk(q, 6)
+    d_faiss, i_faiss, _, _ = pc.index.search_chunk(q, 6)
     assert np.mean(i_grouped == i_faiss) > 0.999  # the same probed lists, every point scored
     np.testing.assert_allclose(d_grouped, d_faiss, rtol=1e-4)

@@ -111,9 +111,8 @@ class PolicyCoverage:
         if not found or any(f is None for f in found):  # exact backend when the batch began
             self.wait()
             return self._exact(points)
-        d2 = np.concatenate([f[0] for f in found])
-        ids = np.concatenate([f[1] for f in found])
-        own_d2, own_ids = self.index.search_within(points, self.history.total, self.k + 1)
+        d2, ids, probes, coarse = (np.concatenate([f[i] for f in found]) for i in range(4))
+        own_d2, own_ids = self.index.search_within(points, self.history.total, self.k + 1, probes, coarse)
         self.index.end_chunks()
         d2, ids = np.concatenate([d2, own_d2], 1), np.concatenate([ids, own_ids], 1)
         d2[ids < 0] = np.inf
@@ -123,7 +122,7 @@ class PolicyCoverage:
         short = ~np.isfinite(d2).all(1)  # probed lists held fewer than k + 1 points: answer those exactly
         if short.any():
             d2[short] = knn_distances(points[short], self.history.view(), self.k + 1) ** 2
-        self._maintenance = background().submit(self.index.sync, self.history, points)
+        self._maintenance = background().submit(self.index.sync, self.history, points, probes[:, 0])
         return np.sqrt(np.maximum(d2, 0.0))
 
     def wait(self) -> None:

@@ -23,6 +23,10 @@ import torch
 
 from .buffer import StateBuffer
 
+# faiss's own OpenBLAS (bundled with faiss-cpu, separate from numpy's) spins its threads
+# against the simulation while the background worker searches; one thread unless the user
+# chose otherwise (benchmarks/throughput.py: PC update 1.75 → 1.31 s on Hopper)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 try:
     import faiss
 except ImportError:  # pragma: no cover - faiss-cpu is a dependency; torch is the fallback
@@ -168,8 +172,9 @@ class GrowingIndex:
         # ~4·sqrt(n) lists, with at least 39 training points per list as faiss recommends
         return int(max(1, min(4 * math.sqrt(n), n // 39, 8192)))
 
-    def sync(self, buffer: StateBuffer, new: np.ndarray) -> None:
-        """Bring the index up to date after ``new`` (the newest points) were added to ``buffer``."""
+    def sync(self, buffer: StateBuffer, new: np.ndarray, assign: np.ndarray | None = None) -> None:
+        """Bring the index up to date after ``new`` (the newest points) were added to ``buffer``
+        (``assign``: their lists under the current centroids, when already known)."""
         if faiss is None or buffer.size < self.exact_below:
             self.index = None
             return
@@ -183,8 +188,13 @@ class GrowingIndex:
             return
         with faiss_threads():
             self.evict_below(buffer.first_id)
-            self.index.add_with_ids(np.ascontiguousarray(new, np.float32),
-                                    np.arange(buffer.total - len(new), buffer.total, dtype=np.int64))
+            new = np.ascontiguousarray(new, np.float32)
+            ids = np.arange(buffer.total - len(new), buffer.total, dtype=np.int64)
+            if assign is None:
+                self.index.add_with_ids(new, ids)
+            else:
+                assign = np.ascontiguousarray(assign, np.int64)  # named: swig_ptr keeps no reference
+                self.index.add_core(len(new), faiss.swig_ptr(new), faiss.swig_ptr(ids), faiss.swig_ptr(assign))
 
     def _rebuild(self, points: np.ndarray, first_id: int) -> None:
         n = len(points)
@@ -234,33 +244,34 @@ class GrowingIndex:
                 self.index.remove_ids(faiss.IDSelectorRange(0, first_id))
             self.removed_below = first_id
 
-    def search_chunk(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Squared distances and ids of the ``k`` nearest indexed points (IVF only; ``None`` while
-        exact). Missing neighbours (probed lists too small) have id -1. Scan counts add up over
-        the chunks of a batch until :meth:`end_chunks`."""
+    def search_chunk(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, ...] | None:
+        """Squared distances and ids of the ``k`` nearest indexed points, and the queries' probed
+        lists with their centroid distances (IVF only; ``None`` while exact). Missing neighbours
+        (probed lists too small) have id -1. Scan counts add up over the chunks of a batch until
+        :meth:`end_chunks`."""
         if self.index is None:
             return None
         queries = np.ascontiguousarray(queries, np.float32)
+        with faiss_threads():
+            coarse, probes = self._quantizer.search(queries, self.index.nprobe)
         if self.dim >= GROUPED_FROM_DIM and len(queries) * self.index.nprobe >= GROUPED_QUERIES_PER_LIST * self.index.nlist:
-            d2, ids, scanned = self._search_grouped(queries, k)
+            d2, ids, scanned = self._search_grouped(queries, k, probes)
         else:
             stats = faiss.cvar.indexIVF_stats
             stats.reset()
             with faiss_threads():
-                d2, ids = self.index.search(queries, k)
+                d2, ids = self.index.search_preassigned(queries, k, probes, coarse)
             scanned = stats.ndis
         self._scanned += scanned
         self._expected += len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
-        return d2, ids
+        return d2, ids, probes, coarse
 
-    def _search_grouped(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, int]:
+    def _search_grouped(self, queries: np.ndarray, k: int, probes: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
         """The IVF search (same probed lists, every point of them scored), list by list: the queries
         probing a list are scored against it in one matrix product and merged into their running
         k best. For long vectors this reads each list once per chunk of queries instead of once
         per query (faiss's per-query scan is memory-bound there: ~5x slower at 380 dims)."""
-        nq, nprobe = len(queries), self.index.nprobe
-        with faiss_threads():
-            _, probes = self._quantizer.search(queries, nprobe)
+        nq, nprobe = len(queries), probes.shape[1]
         invlists = faiss.extract_index_ivf(self.index).invlists
         q = torch.from_numpy(queries)
         q_sq = (q * q).sum(1)
@@ -290,18 +301,22 @@ class GrowingIndex:
         ids[~np.isfinite(d2)] = -1
         return d2, ids, scanned
 
-    def search_within(self, points: np.ndarray, first_id: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """IVF search of ``points`` among themselves, routed by the index's own centroids and
-        ``nprobe``: merged with :meth:`search_chunk` over the indexed points, it is the search of
-        an index holding both (each probed list scanned whole), without adding them first."""
+    def search_within(self, points: np.ndarray, first_id: int, k: int, probes: np.ndarray,
+                      coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """IVF search of ``points`` among themselves, routed by the index's own centroids
+        (``probes``/``coarse``: their probed lists from :meth:`search_chunk`, the first one each
+        point's own): merged with :meth:`search_chunk` over the indexed points, it is the search
+        of an index holding both (each probed list scanned whole), without adding them first."""
         own = faiss.IndexIVFFlat(self._quantizer, self.dim, self.index.nlist)
-        own.nprobe = self.index.nprobe
+        own.nprobe = probes.shape[1]
         stats = faiss.cvar.indexIVF_stats
+        points = np.ascontiguousarray(points, np.float32)
+        ids = np.arange(first_id, first_id + len(points), dtype=np.int64)
+        assign = np.ascontiguousarray(probes[:, 0], np.int64)  # named: swig_ptr keeps no reference
         with faiss_threads():
-            own.add_with_ids(np.ascontiguousarray(points, np.float32),
-                             np.arange(first_id, first_id + len(points), dtype=np.int64))
+            own.add_core(len(points), faiss.swig_ptr(points), faiss.swig_ptr(ids), faiss.swig_ptr(assign))
             stats.reset()
-            found = own.search(np.ascontiguousarray(points, np.float32), k)
+            found = own.search_preassigned(points, k, probes, coarse)
         # scanned as part of the union: crowded lists among the new points count too
         self._scanned += stats.ndis
         self._expected += len(points) * own.nprobe * len(points) / own.nlist
