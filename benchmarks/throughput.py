@@ -175,13 +175,12 @@ def main() -> None:
                   f"b/c(ours) {b / r['sb3_ours']:.2f}")
         if "ours_pc_1e6" in r:
             print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({r['pc_history_source']}):")
-            sa = r["split_sa-rl"]
+            small = r["split_pc"]  # the same trainer with its own small history (row (b) above)
             for key, label in (("pc_1e6_foreground", "kNN after collection"), ("pc_1e6", "kNN in the background")):
                 s = r[f"split_{key}"]
-                extra = s["wall"] - sa["wall"] - (s["t_learn"] - r["split_pc"]["t_learn"])
                 print(f"    {label:22s} {r[f'ours_{key}']:6.0f} steps/s, {_split(s)}; bonus share "
-                      f"{100 * s['t_bonus'] / s['wall']:.1f} % (collect {s['t_collect'] - sa['t_collect']:+.2f} s vs "
-                      f"SA-RL; update {extra / s['wall']:+.0%} over SA-RL beyond PC's second critic)")
+                      f"{100 * s['t_bonus'] / s['wall']:.1f} %; update {s['wall'] / small['wall'] - 1:+.0%} vs "
+                      f"IMAP-PC with a small history")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=float) + "\n")

@@ -75,7 +75,9 @@ class IntrinsicBonus:
     # PC streaming (the trainer feeds each step's states while it collects; see coverage.py)
     @property
     def streams(self) -> bool:
-        return self.method == "pc" and self.cfg.pc_background
+        """Whether this batch's PC states should be fed while collecting (large histories only)."""
+        return self.method == "pc" and self.cfg.pc_background and \
+            all(est.worth_streaming for _, _, est in self.coverage)  # type: ignore[union-attr]
 
     def begin(self, n: int) -> None:
         for _, _, est in self.coverage:

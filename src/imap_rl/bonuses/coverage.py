@@ -27,6 +27,10 @@ from .knn import EXACT_BELOW, NPROBE, GrowingIndex, background, bonus_from_dista
 
 #: Fed points per background search job.
 CHUNK = 2048
+#: Stream (search in the background while collecting) once history size × dimension reaches
+#: this: below it the whole bonus takes ~0.1 s after collection, and a worker competing with
+#: the simulation costs more than it saves (Hopper: from ~10^6 states, Ant ~10^5, games ~3·10^4).
+STREAM_FROM = 10_000_000
 
 
 class StateCoverage:
@@ -77,6 +81,10 @@ class PolicyCoverage:
         return self.index.search(points, self.history.view(), self.k + 1)
 
     # ------------------------------------------------------------- streaming
+    @property
+    def worth_streaming(self) -> bool:
+        return self.history.size * self.history.dim >= STREAM_FROM
+
     def begin(self, n: int) -> None:
         """A batch of ``n`` points will be fed: evict (from the index) what its insertion will evict."""
         self._fed, self._queued, self._streaming = [], 0, True
