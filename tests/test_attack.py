@@ -195,3 +195,19 @@ def test_adversary_env_passes_gymnasium_checker_and_trains_with_sb3():
     assert obs.shape == (11,) and r == pytest.approx(-1.0, abs=0.5)  # surrogate reward -0.1 vx - 1
     PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0).learn(128)
     env.close()
+
+
+def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch):
+    """The background kNN worker (states fed during collection) changes timing, not results."""
+    import imap_rl.bonuses.coverage as coverage
+    from imap_rl.bonuses import BonusConfig
+
+    monkeypatch.setattr(coverage, "STREAM_FROM", 0)  # stream from the first batch on
+    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=True)), run_dir=tmp_path / "bg")
+    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=False)), run_dir=tmp_path / "fg")
+    ra, rb = metrics(tmp_path / "bg"), metrics(tmp_path / "fg")
+    assert len(ra) == 3
+    for x, y in zip(ra, rb):
+        for k in x:
+            if k not in TIMING:
+                assert same(x[k], y[k]), (k, x[k], y[k])

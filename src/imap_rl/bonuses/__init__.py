@@ -97,7 +97,11 @@ class IntrinsicBonus:
         (``b``'s coverage inputs are then not read)."""
         if self._streaming:
             self._streaming = False
-            return sum(w * est.finish() for w, _, est in self.coverage)  # type: ignore[union-attr]
+            out = None
+            for w, _, est in self.coverage:
+                part = est.finish()  # type: ignore[union-attr]
+                out = w * part.astype(np.float64) if out is None else out + w * part
+            return out
         n = len(b.next_obs)
         if self.method in ("sc", "pc"):
             out = np.zeros(n)
