@@ -66,6 +66,16 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
           *(["--pc-capacity", "100000"] if m == "pc" else [])])
         for seed in (0, 1) for m in ("ap-marl", "pc")
     ],
+    # issue 5, the published budget: Gleave et al. and the IMAP authors' AP-MARL config train the
+    # YouShallNotPass adversary for 20M steps (~11 h per run here with two runs on two cores;
+    # unfinished runs are carried across sessions). Start it after `ysnp`.
+    "ysnp-20m": [
+        (f"ysnp20m-{m}{'-br' if m == 'pc' else ''}-s{seed}",
+         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "br" if m == "pc" else "const",
+          "--seed", str(seed), "--steps", str(20_000_000), "--eval-episodes", "200",
+          *(["--pc-capacity", "100000"] if m == "pc" else [])])
+        for seed in (0, 1) for m in ("ap-marl", "pc")
+    ],
 }
 
 
