@@ -36,16 +36,22 @@ def same(a, b):
     return a == b or (isinstance(a, str) and a.lower() == "nan" and b.lower() == "nan")
 
 
-@pytest.mark.parametrize("method", ["sa-rl", "sc", "pc", "r", "d"])
-def test_same_seed_same_metrics(tmp_path, method):
-    attack(tiny(method=method, schedule="br"), run_dir=tmp_path / "a")
-    attack(tiny(method=method, schedule="br"), run_dir=tmp_path / "b")
-    ra, rb = metrics(tmp_path / "a"), metrics(tmp_path / "b")
-    assert len(ra) == 2
+def assert_same_metrics(ra, rb):
+    """Every metrics row equal, column by column, except the machine-dependent timings."""
+    assert len(ra) == len(rb)
     for x, y in zip(ra, rb):
         for k in x:
             if k not in TIMING:
                 assert same(x[k], y[k]), (k, x[k], y[k])
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "sc", "pc", "r", "d"])
+def test_same_seed_same_metrics(tmp_path, method):
+    attack(tiny(method=method, schedule="br"), run_dir=tmp_path / "a")
+    attack(tiny(method=method, schedule="br"), run_dir=tmp_path / "b")
+    ra = metrics(tmp_path / "a")
+    assert len(ra) == 2
+    assert_same_metrics(ra, metrics(tmp_path / "b"))
     if method != "sa-rl":
         assert float(ra[-1]["r_in"]) != 0.0
     ea = json.loads((tmp_path / "a" / "evaluation.json").read_text())
@@ -205,9 +211,6 @@ def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch):
     monkeypatch.setattr(coverage, "STREAM_FROM", 0)  # stream from the first batch on
     attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=True)), run_dir=tmp_path / "bg")
     attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=False)), run_dir=tmp_path / "fg")
-    ra, rb = metrics(tmp_path / "bg"), metrics(tmp_path / "fg")
+    ra = metrics(tmp_path / "bg")
     assert len(ra) == 3
-    for x, y in zip(ra, rb):
-        for k in x:
-            if k not in TIMING:
-                assert same(x[k], y[k]), (k, x[k], y[k])
+    assert_same_metrics(ra, metrics(tmp_path / "fg"))
