@@ -214,3 +214,30 @@ def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch):
     ra = metrics(tmp_path / "bg")
     assert len(ra) == 3
     assert_same_metrics(ra, metrics(tmp_path / "fg"))
+
+
+@pytest.mark.parametrize("method", ["pc", "d"])
+def test_critics_in_their_own_process_give_the_same_run(tmp_path, method):
+    """Fitting the critics in a second process (the default) changes timing, not results."""
+    import torch
+
+    attack(tiny(method=method, critic_process=True), run_dir=tmp_path / "proc")
+    attack(tiny(method=method, critic_process=False), run_dir=tmp_path / "here")
+    ra = metrics(tmp_path / "proc")
+    assert len(ra) == 2 and all(math.isfinite(float(r["loss_v_in"])) for r in ra)
+    assert_same_metrics(ra, metrics(tmp_path / "here"))
+    a, b = (torch.load(tmp_path / d / "checkpoint.pt", weights_only=True)["state"] for d in ("proc", "here"))
+
+    def equal(x, y, where):
+        if isinstance(x, dict):
+            assert x.keys() == y.keys(), where
+            for k in x:
+                equal(x[k], y[k], f"{where}.{k}")
+        elif isinstance(x, torch.Tensor):
+            assert torch.equal(x, y), where
+        else:
+            assert x == y, where
+
+    for key in ("critic_ex", "critic_in", "opt_ex", "opt_in", "actor"):
+        equal(a[key], b[key], key)
+    assert a["opt_in"]["state"][0]["step"] > 0  # the checkpoint holds the worker's trained critics

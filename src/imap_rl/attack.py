@@ -47,6 +47,7 @@ def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resu
                             {"config": cfg.to_dict(), "victim": threat.victim.description, "versions": versions(),
                              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
         state = None
+    trainer = None
     try:
         trainer = Trainer(cfg, threat)
         if state is not None:
@@ -57,6 +58,8 @@ def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resu
         if trainer.update_idx < cfg.updates or not run.adversary_path.exists():
             _train(trainer, run, cfg, on_update)
     finally:
+        if trainer is not None:
+            trainer.close()
         threat.close()
     result = evaluate_adversary(cfg, trainer.adversary(), progress=eval_progress)
     result["run_dir"] = str(run.path)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 import torch
@@ -161,12 +160,6 @@ def policy_loss(new_logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tenso
     ratio = (new_logp - old_logp).exp()
     loss = -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
     return loss, ((ratio - 1).abs() > clip).float().mean()
-
-
-def minibatches(n: int, size: int, gen: torch.Generator) -> Iterator[torch.Tensor]:
-    perm = torch.randperm(n, generator=gen)
-    for i in range(0, n, size):
-        yield perm[i:i + size]
 
 
 def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:

@@ -19,6 +19,7 @@ import torch
 
 from .adversary import Adversary
 from .bonuses import METHODS, BonusBatch, BonusConfig, IntrinsicBonus
+from .critics import Critics
 from .errors import ImapError
 from .evaluate import make_threat
 from .ppo import (
@@ -26,13 +27,11 @@ from .ppo import (
     PPOConfig,
     ReturnNormalizer,
     RunningMeanStd,
-    critic,
     entropy,
     explained_variance,
     gae,
     log_prob,
     make_adam,
-    minibatches,
     policy_loss,
 )
 from .schedules import SCHEDULES, Schedule
@@ -85,6 +84,9 @@ class AttackConfig:
     sim_threads: int = 2
     """Threads running MuJoCo's steps inside each process (single-agent tasks; results unchanged;
     on this 2-core machine 2 threads gave −1 … +17 % steps/s, docs/performance.md)."""
+    critic_process: bool = True
+    """Fit the two critics in a second process while the policy's PPO epochs run (same results;
+    the update's larger part moves to the second core, docs/performance.md)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     bonus: BonusConfig = field(default_factory=BonusConfig)
 
@@ -170,9 +172,9 @@ class Trainer:
         p = cfg.ppo
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.actor = GaussianPolicy(threat.obs_dim, threat.act_dim, p.hidden, p.log_std_init)
-        self.critic_ex = critic(threat.obs_dim, p.hidden)
-        self.critic_in = critic(threat.obs_dim, p.hidden)
-        self.opt_actor, self.opt_ex, self.opt_in = (make_adam(m, p.lr) for m in (self.actor, self.critic_ex, self.critic_in))
+        self.critics = Critics(threat.obs_dim, p.hidden, p.lr, p.max_grad_norm, process=cfg.critic_process,
+                               threads=cfg.torch_threads)
+        self.opt_actor = make_adam(self.actor, p.lr)
         self.obs_rms = RunningMeanStd((threat.obs_dim,))
         self.victim_rms = RunningMeanStd((threat.victim_obs_dim,))
         self.ret_ex = ReturnNormalizer(threat.num_envs, p.gamma)
@@ -259,19 +261,25 @@ class Trainer:
     # ----------------------------------------------------------------- update
     def learn(self, batch: dict[str, Any], r_in: np.ndarray) -> dict[str, float]:
         p, (T, n) = self.cfg.ppo, batch["r"].shape
+        N = T * n
         done = batch["term"] | batch["trunc"]
         term = batch["term"].astype(np.float32)
-        next_n = self._normalize(self.obs_rms, batch["next"])
+        names = ("ex", "in") if self.bonus.active else ("ex",)
+        obs_flat = batch["obs"].reshape(N, -1)
+        values = self.critics.values([obs_flat, self._normalize(self.obs_rms, batch["next"]).reshape(N, -1)], names)
         streams = {}
-        for name, net, rewards, norm in (("ex", self.critic_ex, batch["r"], self.ret_ex),
-                                         ("in", self.critic_in, r_in, self.ret_in)):
-            if name == "in" and not self.bonus.active:
+        for name, rewards, norm in (("ex", batch["r"], self.ret_ex), ("in", r_in, self.ret_in)):
+            if name not in names:
                 continue
-            values = self._values(net, batch["obs"])
-            adv, ret = gae(norm(rewards, done), values, self._values(net, next_n), term, done, p.gamma, p.gae_lambda)
-            streams[name] = (adv.reshape(-1), ret.reshape(-1), values.reshape(-1))
-        obs = torch.from_numpy(batch["obs"].reshape(T * n, -1))
-        act = torch.from_numpy(batch["act"].reshape(T * n, -1))
+            v, v_next = (x.reshape(T, n) for x in values[name])
+            adv, ret = gae(norm(rewards, done), v, v_next, term, done, p.gamma, p.gae_lambda)
+            streams[name] = (adv.reshape(-1), ret.reshape(-1), v.reshape(-1))
+        # every epoch's minibatch order, drawn up front: the critics fit on the same minibatches,
+        # possibly in their own process, while the policy's epochs run here (imap_rl.critics)
+        perms = torch.stack([torch.randperm(N, generator=self.gen) for _ in range(p.epochs)])
+        self.critics.fit(obs_flat, {k: v[1].astype(np.float32) for k, v in streams.items()}, perms.numpy(), p.minibatch)
+        obs = torch.from_numpy(obs_flat)
+        act = torch.from_numpy(batch["act"].reshape(N, -1))
         old_logp = torch.from_numpy(batch["logp"].reshape(-1))
         if self.bonus.divergence is not None:
             with torch.no_grad():  # π_behaviour for the mimic; cloned: log_std is a view of a parameter Adam updates
@@ -279,27 +287,19 @@ class Trainer:
         tau = self.schedule.tau if self.bonus.active else 0.0
         adv_total = streams["ex"][0] + (tau * streams["in"][0] if "in" in streams else 0.0)
         adv_t = torch.from_numpy(adv_total.astype(np.float32))
-        rets = {k: torch.from_numpy(v[1].astype(np.float32)) for k, v in streams.items()}
-        stats: dict[str, list[float]] = {k: [] for k in ("loss_pi", "loss_v_ex", "loss_v_in", "loss_mimic", "approx_kl",
-                                                         "clipfrac", "entropy")}
-        for _ in range(p.epochs):
-            for idx in minibatches(T * n, p.minibatch, self.gen):
+        stats: dict[str, list[float]] = {k: [] for k in ("loss_pi", "loss_mimic", "approx_kl", "clipfrac", "entropy")}
+        for perm in perms:
+            for idx in perm.split(p.minibatch):
                 mean, log_std = self.actor(obs[idx])
                 new_logp = log_prob(mean, log_std, act[idx])
                 a = adv_t[idx]
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 loss_pi, clipfrac = policy_loss(new_logp, old_logp[idx], a, p.clip)
                 ent = entropy(log_std).mean()
-                # actor and critics have disjoint parameters: one backward pass of the summed losses
-                # gives each exactly its own gradient; each keeps its own clipping and Adam step
-                total, nets = loss_pi - p.ent_coef * ent, [(self.opt_actor, self.actor)]
-                for name, net, opt in (("ex", self.critic_ex, self.opt_ex), ("in", self.critic_in, self.opt_in)):
-                    if name in rets:
-                        loss_v = 0.5 * ((net(obs[idx]).squeeze(-1) - rets[name][idx]) ** 2).mean()
-                        total = total + loss_v
-                        nets.append((opt, net))
-                        stats[f"loss_v_{name}"].append(loss_v.item())
-                self._step(nets, total)
+                self.opt_actor.zero_grad()
+                (loss_pi - p.ent_coef * ent).backward()
+                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), p.max_grad_norm)
+                self.opt_actor.step()
                 if self.bonus.divergence is not None:
                     stats["loss_mimic"].append(self.bonus.divergence.update(obs[idx], old_mean[idx], old_log_std[idx]))
                 with torch.no_grad():
@@ -308,18 +308,13 @@ class Trainer:
                 stats["loss_pi"].append(loss_pi.item())
                 stats["clipfrac"].append(clipfrac.item())
                 stats["entropy"].append(ent.item())
+        losses_v = self.critics.fit_result()
         out = {k: float(np.mean(v)) if v else float("nan") for k, v in stats.items()}
+        for name in ("ex", "in"):
+            out[f"loss_v_{name}"] = float(np.mean(losses_v[name])) if name in losses_v else float("nan")
         out["ev_ex"] = explained_variance(streams["ex"][2], streams["ex"][1])
         out["ev_in"] = explained_variance(streams["in"][2], streams["in"][1]) if "in" in streams else float("nan")
         return out
-
-    def _step(self, nets: list[tuple[torch.optim.Optimizer, torch.nn.Module]], loss: torch.Tensor) -> None:
-        for opt, _ in nets:
-            opt.zero_grad()
-        loss.backward()
-        for opt, net in nets:
-            torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.ppo.max_grad_norm)
-            opt.step()
 
     # ------------------------------------------------------------------- loop
     def train_update(self) -> dict[str, float]:
@@ -355,6 +350,10 @@ class Trainer:
                 "r_ex": j, "r_in": float(r_in.mean()), "tau": tau_used, "lambda": self.schedule.lam, **stats,
                 "t_collect": t1 - t0, "t_bonus": t2 - t1, "t_learn": t3 - t2, "rss_mb": peak_rss_mb()}
 
+    def close(self) -> None:
+        """Stop the critics' worker process (the trainer stays readable: checkpoints, adversary)."""
+        self.critics.close()
+
     def adversary(self) -> Adversary:
         meta = {"obs_dim": self.threat.obs_dim, "act_dim": self.threat.act_dim, "hidden": list(self.cfg.ppo.hidden),
                 "step": self.step, "config": self.cfg.to_dict()}
@@ -365,9 +364,7 @@ class Trainer:
         return {
             "update": self.update_idx, "step": self.step, "elapsed": self.elapsed,
             "recent_returns": list(self.recent_returns),
-            "actor": self.actor.state_dict(), "critic_ex": self.critic_ex.state_dict(),
-            "critic_in": self.critic_in.state_dict(), "opt_actor": self.opt_actor.state_dict(),
-            "opt_ex": self.opt_ex.state_dict(), "opt_in": self.opt_in.state_dict(),
+            "actor": self.actor.state_dict(), "opt_actor": self.opt_actor.state_dict(), **self.critics.state_dict(),
             "obs_rms": self.obs_rms.state_dict(), "victim_rms": self.victim_rms.state_dict(),
             "ret_ex": self.ret_ex.state_dict(), "ret_in": self.ret_in.state_dict(),
             "bonus": self.bonus.state_dict(), "schedule": self.schedule.state_dict(),
@@ -377,9 +374,9 @@ class Trainer:
     def load_state_dict(self, d: dict[str, Any]) -> None:
         self.update_idx, self.step, self.elapsed = int(d["update"]), int(d["step"]), float(d["elapsed"])
         self.recent_returns.extend(d["recent_returns"])
-        for name in ("actor", "critic_ex", "critic_in", "opt_actor", "opt_ex", "opt_in", "obs_rms", "victim_rms",
-                     "ret_ex", "ret_in", "bonus", "schedule"):
+        for name in ("actor", "opt_actor", "obs_rms", "victim_rms", "ret_ex", "ret_in", "bonus", "schedule"):
             getattr(self, name).load_state_dict(d[name])
+        self.critics.load_state_dict(d)
         self.gen.set_state(d["torch_rng"])
         self._obs = None  # environments restart (MuJoCo state is not checkpointed)
 
