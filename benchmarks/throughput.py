@@ -6,8 +6,10 @@ For each task (Hopper, Ant; zoo PPO victim; observation threat) it measures env 
       for SA-RL and IMAP-PC;
   (c) Stable-Baselines3 PPO (MlpPolicy, same n_envs) on our threat model wrapped as a
       Gymnasium env, with SB3's defaults and with our hyperparameters
-      (8192 steps per update, minibatch 2048, 10 epochs);
+      (8192 steps per update, minibatch 2048, 10 epochs) — SB3 with torch's default thread
+      count, and with our hyperparameters also with one thread (the faster counts);
 and prints the ratios b/a and b/c and the time split of one update (collect / bonus / learn).
+IMAP-PC is also timed with its critics fitted in the trainer's process (``critic_process=False``).
 
 It then times IMAP-PC updates with a full 10^6-state history (the PC cap; prefilled with
 synthetic trajectories, or with ``--history RUN_DIR`` the real history of a finished PC run
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -37,6 +40,7 @@ from imap_rl.tasks import get_task
 from imap_rl.trainer import AttackConfig, Trainer, build_training_threat
 
 SPLIT = ("t_collect", "t_bonus", "t_learn")
+CORES = os.cpu_count() or 1
 
 
 def raw_simulation(task_name: str, n_envs: int, steps: int) -> float:
@@ -55,14 +59,16 @@ def raw_simulation(task_name: str, n_envs: int, steps: int) -> float:
 
 
 def ours(task_name: str, method: str, n_envs: int, steps: int, *, workers: int = 1, sim_threads: int = 1,
-         history: np.ndarray | None = None, pc_background: bool = True) -> tuple[float, dict[str, float]]:
+         history: np.ndarray | None = None, pc_background: bool = True,
+         critic_process: bool = True) -> tuple[float, dict[str, float]]:
     """Steps/s of our trainer and its mean update split; ``history`` prefills the PC history.
 
     Timed by the wall clock over the updates, including the wait for the last update's
     background index update (PC), so work moved off the critical path is still counted."""
     cfg = AttackConfig(task=task_name, victim=f"zoo:PPO/{task_name}", method=method, envs=n_envs,
                        steps=max(steps, 8192), eval_episodes=0, workers=workers,
-                       sim_threads=sim_threads, bonus=BonusConfig(pc_background=pc_background))
+                       sim_threads=sim_threads, critic_process=critic_process,
+                       bonus=BonusConfig(pc_background=pc_background))
     threat = build_training_threat(cfg)
     trainer = Trainer(cfg, threat)
     trainer.train_update()  # warm-up: first reset, allocator, faiss
@@ -81,12 +87,14 @@ def ours(task_name: str, method: str, n_envs: int, steps: int, *, workers: int =
         est.wait()
     wall = time.perf_counter() - t0
     threat.close()
+    trainer.close()
     split = {k: sum(r[k] for r in rows) / len(rows) for k in SPLIT}
     split["wall"] = wall / len(rows)
     return len(rows) * cfg.steps_per_update / wall, split
 
 
-def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool) -> float:
+def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool, threads: int = 1) -> float:
+    """SB3 PPO's steps/s with ``threads`` torch threads (torch's own default here is one per core)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -97,6 +105,8 @@ def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool) -> float:
 
     venv = DummyVecEnv([factory] * n_envs)
     kwargs = dict(n_steps=8192 // n_envs, batch_size=2048, n_epochs=10) if ours_hparams else {}
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
     model = PPO("MlpPolicy", venv, seed=0, verbose=0, device="cpu", **kwargs)
     n_steps = model.n_steps * n_envs
     model.learn(n_steps)  # warm-up update
@@ -104,6 +114,7 @@ def sb3(task_name: str, n_envs: int, steps: int, ours_hparams: bool) -> float:
     model.learn(max(n_steps, steps // n_steps * n_steps), reset_num_timesteps=False)
     dt = time.perf_counter() - t0
     venv.close()
+    torch.set_num_threads(before)
     return max(n_steps, steps // n_steps * n_steps) / dt
 
 
@@ -132,13 +143,19 @@ def main() -> None:
         r = {"raw_sim": raw_simulation(task, args.envs, args.steps)}
         for method in ("sa-rl", "pc"):
             r[f"ours_{method}"], r[f"split_{method}"] = ours(task, method, args.envs, args.steps)
+        r["ours_pc_local_critics"], r["split_pc_local_critics"] = ours(task, "pc", args.envs, args.steps,
+                                                                       critic_process=False)
         if args.workers > 1:
             r["ours_pc_workers"], r["split_pc_workers"] = ours(task, "pc", args.envs, args.steps, workers=args.workers)
         if args.sim_threads > 1:
             r["ours_pc_threads"], r["split_pc_threads"] = ours(task, "pc", args.envs, args.steps,
                                                                sim_threads=args.sim_threads)
-        r["sb3_defaults"] = sb3(task, sb3_envs, args.steps, ours_hparams=False)
-        r["sb3_ours"] = sb3(task, sb3_envs, args.steps, ours_hparams=True)
+        # SB3 with torch's default threads (one per core: what an SB3 user gets); with our hyperparameters
+        # also with one thread (as our trainer), and the ratios use the faster of the two
+        r["sb3_defaults"] = sb3(task, sb3_envs, args.steps, ours_hparams=False, threads=CORES)
+        for th in sorted({1, CORES}):
+            r[f"sb3_ours_{th}thr"] = sb3(task, sb3_envs, args.steps, ours_hparams=True, threads=th)
+        r["sb3_ours"] = max(r[f"sb3_ours_{th}thr"] for th in sorted({1, CORES}))
         if args.pc_updates:
             obs_dim = make_threat(task, f"zoo:PPO/{task}", 1).obs_dim
             hist = None
@@ -159,19 +176,22 @@ def main() -> None:
         print(f"  (a) raw simulation, random actions      {r['raw_sim']:9.0f} steps/s")
         for m in ("sa-rl", "pc"):
             print(f"  (b) ours, {m:5s}                        {r[f'ours_{m}']:9.0f} steps/s   {_split(r[f'split_{m}'])}")
+        print(f"  (b) ours, pc, critics in this process   {r['ours_pc_local_critics']:9.0f} steps/s   "
+              f"{_split(r['split_pc_local_critics'])}")
         if "ours_pc_workers" in r:
             print(f"  (b) ours, pc, {args.workers} worker processes      {r['ours_pc_workers']:9.0f} steps/s   "
                   f"{_split(r['split_pc_workers'])}")
         if "ours_pc_threads" in r:
             print(f"  (b) ours, pc, {args.sim_threads} MuJoCo threads        {r['ours_pc_threads']:9.0f} steps/s   "
                   f"{_split(r['split_pc_threads'])}")
-        print(f"  (c) SB3 PPO, defaults                   {r['sb3_defaults']:9.0f} steps/s")
-        print(f"  (c) SB3 PPO, our hyperparameters        {r['sb3_ours']:9.0f} steps/s")
-        for m in ("sa-rl", "pc", "pc_workers", "pc_threads"):
+        print(f"  (c) SB3 PPO, defaults ({CORES} torch threads) {r['sb3_defaults']:9.0f} steps/s")
+        per = ", ".join(f"{th} torch thread{'s' * (th > 1)} {r[f'sb3_ours_{th}thr']:.0f}" for th in sorted({1, CORES}))
+        print(f"  (c) SB3 PPO, our hyperparameters        {r['sb3_ours']:9.0f} steps/s   (best of {per})")
+        for m in ("sa-rl", "pc", "pc_local_critics", "pc_workers", "pc_threads"):
             if f"ours_{m}" not in r:
                 continue
             b = r[f"ours_{m}"]
-            print(f"  ratios {m:10s}: b/a {b / r['raw_sim']:.2f}   b/c(defaults) {b / r['sb3_defaults']:.2f}   "
+            print(f"  ratios {m:16s}: b/a {b / r['raw_sim']:.2f}   b/c(defaults) {b / r['sb3_defaults']:.2f}   "
                   f"b/c(ours) {b / r['sb3_ours']:.2f}")
         if "ours_pc_1e6" in r:
             print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({r['pc_history_source']}):")

@@ -46,16 +46,19 @@ class _Fitter:
         self.nets = nets
         self.opts = {k: make_adam(net, lr) for k, net in nets.items()}
         self.max_grad_norm = max_grad_norm
+        self.last_values_obs: np.ndarray | None = None
 
     def values(self, arrays: list[np.ndarray], streams: tuple[str, ...]) -> dict[str, list[np.ndarray]]:
         """V(s) of each stream's critic for each (N, obs_dim) array."""
+        self.last_values_obs = arrays[0]
         with torch.no_grad():
             return {k: [self.nets[k](torch.from_numpy(x)).squeeze(-1).numpy() for x in arrays] for k in streams}
 
-    def fit(self, obs: np.ndarray, returns: dict[str, np.ndarray], perms: np.ndarray,
+    def fit(self, obs: np.ndarray | None, returns: dict[str, np.ndarray], perms: np.ndarray,
             minibatch: int) -> dict[str, list[float]]:
-        """One PPO update of each critic: for every epoch's permutation, its minibatches in order."""
-        x = torch.from_numpy(obs)
+        """One PPO update of each critic: for every epoch's permutation, its minibatches in order
+        (``obs`` None: the first array of the last :meth:`values` call)."""
+        x = torch.from_numpy(self.last_values_obs if obs is None else obs)
         rets = {k: torch.from_numpy(v) for k, v in returns.items()}
         losses: dict[str, list[float]] = {k: [] for k in returns}
         for perm in torch.from_numpy(perms):
@@ -126,6 +129,7 @@ class Critics:
         self._proc: Any = None
         self._pending: dict[str, list[float]] | None = None
         self._fitting = False
+        self._values_obs: np.ndarray | None = None  # the caller's first array of the last values() call
         if process:
             self._start()  # now: its interpreter starts while the first batch is collected
 
@@ -186,13 +190,19 @@ class Critics:
     # ------------------------------------------------------------------ API
     def values(self, arrays: list[np.ndarray], streams: tuple[str, ...] = STREAMS) -> dict[str, list[np.ndarray]]:
         """``{stream: [V(x) for x in arrays]}``; each array (N, obs_dim) float32."""
-        return self._call("values", [np.ascontiguousarray(a, np.float32) for a in arrays], tuple(streams))
+        out = self._call("values", [np.ascontiguousarray(a, np.float32) for a in arrays], tuple(streams))
+        self._values_obs = arrays[0]
+        return out
 
     def fit(self, obs: np.ndarray, returns: dict[str, np.ndarray], perms: np.ndarray, minibatch: int) -> None:
         """Start one update of the critics of ``returns``' streams over the minibatches of ``perms`` (epochs, N)."""
         if self._fitting or self._pending is not None:
             raise RuntimeError("Critics.fit: the previous fit's result was not collected")
-        args = (np.ascontiguousarray(obs, np.float32), {k: np.ascontiguousarray(v, np.float32) for k, v in returns.items()},
+        # the batch the worker was last asked to value is not sent again (the games' batches are ~25 MB)
+        same = obs is self._values_obs
+        self._values_obs = None
+        args = (None if same else np.ascontiguousarray(obs, np.float32),
+                {k: np.ascontiguousarray(v, np.float32) for k, v in returns.items()},
                 np.ascontiguousarray(perms, np.int64), int(minibatch))
         if not self.process:
             self._pending = self._local.fit(*args)
