@@ -28,9 +28,12 @@ from .knn import EXACT_BELOW, NPROBE, GrowingIndex, background, bonus_from_dista
 #: Fed points per background search job.
 CHUNK = 2048
 #: Stream (search in the background while collecting) once history size × dimension reaches
-#: this: below it the whole bonus takes ~0.1 s after collection, and a worker competing with
-#: the simulation costs more than it saves (Hopper: from ~10^6 states, Ant ~10^5, games ~3·10^4).
-STREAM_FROM = 10_000_000
+#: this. It was 10^7 (Hopper from ~10^6 states) while a small history's bonus seemed cheaper
+#: after collection; with the critics fitted in their own process, streaming from the start
+#: gave Hopper IMAP-PC updates of 1.33–1.54 s against 1.30–1.62 s (medians 1.35 / 1.53 s, four
+#: interleaved rounds; docs/performance.md), so it now streams whenever the IVF backend is on
+#: (below ``EXACT_BELOW`` states the search is exact and runs after collection).
+STREAM_FROM = 0
 
 
 class StateCoverage:
