@@ -133,11 +133,6 @@ class Critics:
         if process:
             self._start()  # now: its interpreter starts while the first batch is collected
 
-    @property
-    def nets(self) -> dict[str, torch.nn.Sequential]:
-        """The networks as of the last :meth:`state_dict` (in process mode the worker owns the live ones)."""
-        return self._local.nets
-
     # ------------------------------------------------------------ transport
     def _start(self) -> None:
         # a fresh interpreter (not multiprocessing's spawn, which re-imports the caller's __main__,
@@ -232,7 +227,7 @@ class Critics:
             self._call("load_state_dict", self._local.state_dict())
 
     def close(self) -> None:
-        """Stop the worker (if any); the networks stay readable through :attr:`nets`."""
+        """Stop the worker (if any), keeping its last state: :meth:`state_dict` still answers."""
         if self._proc is None:
             return
         try:

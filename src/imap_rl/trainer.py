@@ -234,10 +234,6 @@ class Trainer:
         return batch
 
     # ------------------------------------------------------------- advantages
-    def _values(self, net: torch.nn.Module, x: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return net(torch.from_numpy(x.reshape(-1, x.shape[-1]))).numpy().reshape(x.shape[:-1])
-
     def intrinsic_rewards(self, batch: dict[str, Any]) -> np.ndarray:
         T, n = batch["r"].shape
         if not self.bonus.active:
