@@ -14,6 +14,7 @@ prints, per size and dim:
   same amortised over the updates between two retrainings (one per full FIFO turnover);
 * ``retrained``: early retrainings during the timed updates (a search scanned more than
   4× the expected points: new states outside the trained centroids);
+* ``indexed``: the dimensions in the index (those constant in the history are left out);
 * ``recall@10`` of the neighbours against exact search and Spearman ρ between the
   approximate and exact bonuses (on ``--exact-queries`` of the batch).
 
@@ -75,6 +76,7 @@ def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int
     recall = float(np.mean((d_approx[:, 1:] <= kth).sum(1) / k))
     rho = spearman(bonus_from_distances(d_approx), bonus_from_distances(d_exact))
     return {"size": size, "dim": dim, "backend": pc.index.backend, "nprobe": pc.index.nprobe if pc.index.index else 0,
+            "indexed_dims": pc.index.index.d if pc.index.index else dim,
             "retrainings_in_updates": pc.index.trainings - trainings, "update_s": float(np.mean(times)),
             "build_s": build, "retrain_per_update_s": build * BATCH / size, "exact_s": t_exact,
             "recall_at_10": recall, "spearman_rho": rho}
@@ -97,7 +99,7 @@ def main() -> None:
         torch.set_num_threads(args.threads)
         knn_mod.FAISS_THREADS = args.threads
     print(f"threads: torch {torch.get_num_threads()}; batch {BATCH} queries, k = {args.k}")
-    print(f"{'size':>9} {'dim':>4} {'backend':>11} {'nprobe':>6} {'update s':>8} {'build s':>8} {'retrain/upd':>11} "
+    print(f"{'size':>9} {'dim':>4} {'backend':>11} {'nprobe':>6} {'indexed':>7} {'update s':>8} {'build s':>8} {'retrain/upd':>11} "
           f"{'exact s':>8} {'recall@10':>9} {'rho':>7} {'retrained':>9}")
     rows = []
     real = run_history(args.history) if args.history else None
@@ -112,7 +114,7 @@ def main() -> None:
                 pts = trajectories(need, dim, np.random.default_rng(size + dim))
             r = measure(pts, size, args.k, args.updates, args.exact_queries)
             rows.append(r)
-            print(f"{size:>9} {dim:>4} {r['backend']:>11} {r['nprobe']:>6} {r['update_s']:8.3f} {r['build_s']:8.2f} "
+            print(f"{size:>9} {dim:>4} {r['backend']:>11} {r['nprobe']:>6} {r['indexed_dims']:>7} {r['update_s']:8.3f} {r['build_s']:8.2f} "
                   f"{r['retrain_per_update_s']:11.3f} {r['exact_s']:8.2f} {r['recall_at_10']:9.4f} "
                   f"{r['spearman_rho']:7.4f} {r['retrainings_in_updates']:>9}", flush=True)
     if args.json:

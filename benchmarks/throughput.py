@@ -206,8 +206,12 @@ def main() -> None:
     p.add_argument("--history", type=Path, nargs="+", default=[], metavar="RUN_DIR",
                    help="prefill the PC history from these IMAP-PC run dirs (each for its own task)")
     p.add_argument("--workers", type=int, default=1, help="also time our trainer with the envs in N processes")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                   help=f"time only these configurations (ratios need raw, sb3_defaults and sb3_ours_*): {', '.join(LABELS)}")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
+    if args.only and (unknown := set(args.only) - set(LABELS)):
+        p.error(f"--only: unknown configuration(s) {', '.join(sorted(unknown))}; choose from {', '.join(LABELS)}")
     out = {}
     for task in args.tasks:
         hist, source = None, None
@@ -218,7 +222,8 @@ def main() -> None:
             if hist is None:
                 obs_dim = make_threat(task, f"zoo:PPO/{task}", 1).obs_dim
                 hist, source = trajectories(1_000_000, obs_dim, np.random.default_rng(0)), "synthetic"
-        runs = {name: make() for name, make in configurations(task, args, hist).items()}
+        runs = {name: make() for name, make in configurations(task, args, hist).items()
+                if args.only is None or name in args.only}
         per_round: dict[str, list[float]] = {name: [] for name in runs}
         splits: dict[str, list[dict[str, float]]] = {name: [] for name in runs}
         for rnd in range(args.rounds):
@@ -233,14 +238,15 @@ def main() -> None:
                   flush=True)
         for run in runs.values():
             run.close()
-        sb3_ours = [max(v) for v in zip(*(per_round[f"sb3_ours_{th}thr"] for th in sorted({1, CORES})))]
+        sb3_ours = [max(v) for v in zip(*(per_round.get(f"sb3_ours_{th}thr", [np.nan] * args.rounds)
+                                          for th in sorted({1, CORES})))]
         r: dict[str, Any] = {"rounds": per_round, "sb3_ours_best": sb3_ours, "pc_history_source": source,
                              "pc_history_size": None if hist is None else len(hist)}
         r["median"] = {k: float(np.median(v)) for k, v in per_round.items()}
         r["split"] = {k: {f: float(np.median([s[f] for s in v])) for f in (*SPLIT, "wall")} for k, v in splits.items() if v and v[0]}
         ratios = {}
         for m in ("sa-rl", "pc", "pc_1_sim_thread", "pc_local_critics", "pc_workers"):
-            if m in per_round:
+            if m in per_round and {"raw", "sb3_defaults"} <= set(per_round):
                 b = np.array(per_round[m])
                 ratios[m] = {"b/a": float(np.median(b / np.array(per_round["raw"]))),
                              "b/c defaults": float(np.median(b) / per_round["sb3_defaults"][0]),
@@ -256,10 +262,10 @@ def main() -> None:
         for m, q in ratios.items():
             print(f"  ratios {m:16s}: b/a {q['b/a']:.2f}   b/c(defaults) {q['b/c defaults']:.2f}   b/c(ours, faster SB3 thread "
                   f"count per round) {q['b/c ours']:.2f} [{', '.join(f'{x:.2f}' for x in q['b/c ours per round'])}]")
-        if "pc_1e6" in per_round:
+        if "pc_1e6" in per_round and "pc" in per_round:
             small = r["split"]["pc"]  # the same configuration with its own small history
             print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({source}):")
-            for key in ("pc_1e6_foreground", "pc_1e6"):
+            for key in [k for k in ("pc_1e6_foreground", "pc_1e6") if k in per_round]:
                 q = r["split"][key]
                 print(f"    {LABELS[key]:54s} bonus share {100 * q['t_bonus'] / q['wall']:.1f} % of the update; update "
                       f"{q['wall'] / small['wall'] - 1:+.0%} vs IMAP-PC with a small history")

@@ -5,7 +5,7 @@ import torch
 from imap_rl.bonuses import BonusBatch, BonusConfig, IntrinsicBonus, PolicyCoverage, StateCoverage, particle_bonus
 from imap_rl.bonuses.buffer import StateBuffer
 from imap_rl.bonuses.divergence import Divergence
-from imap_rl.bonuses.knn import torch_knn_distances
+from imap_rl.bonuses.knn import knn_distances, torch_knn_distances
 from imap_rl.bonuses.risk import risk_bonus
 from imap_rl.ppo import gaussian_kl
 
@@ -229,3 +229,52 @@ def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch):
     d_faiss, i_faiss, _, _ = pc.index.search_chunk(q, 6)
     assert np.mean(i_grouped == i_faiss) > 0.999  # the same probed lists, every point scored
     np.testing.assert_allclose(d_grouped, d_faiss, rtol=1e-4)
+
+
+def test_ivf_leaves_constant_dimensions_out_and_retrains_when_one_varies():
+    """Dims constant in the history (Ant's never-touching bodies) are left out of the index with the
+    same answers as an index without them; a batch that varies in one is answered with it."""
+    rng = np.random.default_rng(11)
+    const = [1, 4, 6]
+    full = PolicyCoverage(8, k=5, capacity=12_000, exact_below=3_000, nprobe=64)
+    reduced = PolicyCoverage(5, k=5, capacity=12_000, exact_below=3_000, nprobe=64)
+    for step in range(8):
+        batch = (rng.normal(size=(2000, 8)) + 0.05 * step).astype(np.float32)
+        batch[:, const] = [0.0, 0.0, 1.5]
+        got = _streamed(full, batch) if step % 2 else full(batch)
+        want = reduced(np.delete(batch, const, axis=1))
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+    full.wait()
+    assert full.index.backend == "ivf" and full.index.index.d == 5 and list(full.index.dropped) == const
+    trainings = full.index.trainings
+    for streamed in (True, False):  # one point leaves a constant: retrained with that dimension, same answers
+        batch = rng.normal(size=(2000, 8)).astype(np.float32)
+        batch[:, const] = [0.0, 0.0, 1.5]
+        batch[7, 4] = 0.5 if streamed else -0.25
+        got = _streamed(full, batch) if streamed else full(batch)
+        full.wait()
+        assert full.index.index.d == 6 and list(full.index.dropped) == [1, 6]
+        assert full.index.index.ntotal == full.history.size
+        exact = particle_bonus(batch, full.history.view(), 5)
+        assert np.corrcoef(got, exact)[0, 1] > 0.99 and np.isclose(got[7], exact[7], rtol=1e-4)
+    assert full.index.trainings == trainings + 1
+    # queries off the constants (the offset path of a plain search) get their full distances
+    q = rng.normal(size=(50, 8)).astype(np.float32)
+    full.index.index.nprobe = full.index.index.nlist
+    np.testing.assert_allclose(full.index.search(q, full.history.view(), 6),
+                               knn_distances(q, full.history.view(), 6), rtol=1e-4)
+
+
+def test_ivf_stores_float16_and_answers_with_exact_float32_distances():
+    rng = np.random.default_rng(12)
+    pc = PolicyCoverage(8, k=5, capacity=6_000, exact_below=1_000)
+    pc(rng.normal(size=(5_000, 8)).astype(np.float32))
+    pc.wait()
+    ivf = pc.index.index
+    assert pc.index.backend == "ivf" and ivf.code_size == 2 * 8  # float16 lists
+    ivf.nprobe = ivf.nlist  # every list probed: the search is exhaustive
+    batch = rng.normal(size=(1_000, 8)).astype(np.float32)
+    got = pc(batch)
+    ref = pc.history.ordered()
+    want = brute_force_bonus(batch, ref, np.arange(len(ref) - 1000, len(ref)), 5)
+    np.testing.assert_allclose(got, want, rtol=1e-5)  # float16 distances would be off by ~1e-3

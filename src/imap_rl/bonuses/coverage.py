@@ -123,8 +123,12 @@ class PolicyCoverage:
             self.wait()
             return self._exact(points)
         d2, ids, probes, coarse = (np.concatenate([f[i] for f in found]) for i in range(4))
-        own_d2, own_ids = self.index.search_within(points, self.history.total, self.k + 1, probes, coarse)
+        own = self.index.search_within(points, self.history.total, self.k + 1, probes, coarse)
         self.index.end_chunks()
+        if own is None:  # the batch varies in a dimension constant in the index: retrain it with that dimension
+            self.wait()
+            return self._exact(points)
+        own_d2, own_ids = own
         d2, ids = np.concatenate([d2, own_d2], 1), np.concatenate([ids, own_ids], 1)
         d2[ids < 0] = np.inf
         d2.partition(self.k, axis=1)

@@ -115,6 +115,8 @@ EXACT_BELOW = 10_000
 #: reach ``TARGET_RECALL`` on a sample of the newest points (low dimensions need few).
 NPROBE = 32
 TARGET_RECALL, TARGET_RHO, CALIBRATION_QUERIES = 0.96, 0.99, 256
+#: Candidates per wanted neighbour that a search takes from the (float16) lists and scores exactly.
+RERANK = 2
 #: Retrain early when a search scanned this many times the points of ``nprobe`` average lists.
 MAX_SCAN_RATIO = 4.0
 #: From this dimension on, and when a list is probed by this many queries of a chunk on
@@ -150,6 +152,20 @@ class GrowingIndex:
     most once per eighth of the index added. (Routing high-dimensional points through a PCA
     subspace with exact re-ranking was measured and dropped: on YouShallNotPass states it
     lost recall for little speed, docs/performance.md.)
+
+    The lists store the points as float16 (``IndexIVFScalarQuantizer``, ``QT_fp16``): the
+    scan of the probed lists is bound by memory traffic, which this halves (Ant's history:
+    1.33 → 0.89 s for 8192 queries at 16 probes). Each search asks the lists for ``RERANK``
+    times the wanted neighbours and scores those candidates exactly (float32, all dimensions)
+    from the FIFO buffer the index mirrors, so the answers are the float32 IVF search's (on the
+    real Hopper and Ant histories all of its neighbours were recovered).
+
+    Dimensions that hold one value in every indexed point (Ant's contact forces of bodies that
+    never touch anything: 30 of its 111) are left out of the index at each training: they add
+    nothing to a distance between indexed points and the same amount to every distance from a
+    query, so the candidates (and the probed lists) are the same, and the exact re-ranking
+    scores all dimensions. Points that differ from the constants are never inserted into the
+    reduced index: the sync that would insert them retrains it with those dimensions.
     """
 
     def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0, k: int = 11):
@@ -162,6 +178,9 @@ class GrowingIndex:
         self.trained_total = 0  # … and points ever added by then
         self.trainings = 0
         self.removed_below = 0  # ids below this are already evicted from the index
+        self.kept = np.arange(dim)  # the indexed dimensions; the others hold ``constants`` in every indexed point
+        self.dropped, self.constants = np.arange(0), np.zeros(0, np.float32)
+        self._buffer: StateBuffer | None = None  # the points the index mirrors (the re-ranking reads them)
         self._scanned = self._expected = 0.0  # scan counters of a chunked (streamed) search
 
     @property
@@ -175,6 +194,7 @@ class GrowingIndex:
     def sync(self, buffer: StateBuffer, new: np.ndarray, assign: np.ndarray | None = None) -> None:
         """Bring the index up to date after ``new`` (the newest points) were added to ``buffer``
         (``assign``: their lists under the current centroids, when already known)."""
+        self._buffer = buffer
         if faiss is None or buffer.size < self.exact_below:
             self.index = None
             return
@@ -182,13 +202,13 @@ class GrowingIndex:
         # over-scanning retrains early, but at most once per eighth of the index added (a retraining costs
         # ~20 searches at 10^6 x 111 dims)
         stale = added >= self.trained_size or (self.scan_ratio > MAX_SCAN_RATIO and 8 * added >= self.trained_size)
-        if self.index is None or stale:
+        if self.index is None or stale or not self.holds(new):
             self._rebuild(buffer.ordered(), buffer.first_id)
             self.trained_total = buffer.total
             return
         with faiss_threads():
             self.evict_below(buffer.first_id)
-            new = np.ascontiguousarray(new, np.float32)
+            new = self._reduce(new)
             ids = np.arange(buffer.total - len(new), buffer.total, dtype=np.int64)
             if assign is None:
                 self.index.add_with_ids(new, ids)
@@ -196,22 +216,54 @@ class GrowingIndex:
                 assign = np.ascontiguousarray(assign, np.int64)  # named: swig_ptr keeps no reference
                 self.index.add_core(len(new), faiss.swig_ptr(new), faiss.swig_ptr(ids), faiss.swig_ptr(assign))
 
+    def holds(self, points: np.ndarray) -> bool:
+        """Whether ``points`` take the constants of the dimensions left out of the index."""
+        return bool((points[:, self.dropped] == self.constants).all()) if len(self.dropped) else True
+
+    def _reduce(self, x: np.ndarray) -> np.ndarray:
+        """The indexed dimensions of ``x`` (float32, contiguous)."""
+        x = np.ascontiguousarray(x, np.float32)
+        return np.ascontiguousarray(x[:, self.kept]) if len(self.dropped) else x
+
+    def _rerank(self, queries: np.ndarray, ids: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Exact squared distances (all dimensions, float32) from the buffer of the candidates
+        ``ids`` (-1: none) of each query, and the ``k`` nearest of them, ascending."""
+        buf = self._buffer
+        rows = (buf.pos - (buf.total - ids)) % buf.capacity  # id -> slot of the ring buffer
+        d2 = np.empty(ids.shape, np.float32)
+        step = max(1, (1 << 22) // (ids.shape[1] * buf.dim))  # ~16 MB of gathered candidates at a time
+        for i in range(0, len(ids), step):
+            diff = buf.data[rows[i:i + step]] - queries[i:i + step, None, :]
+            d2[i:i + step] = np.einsum("qcd,qcd->qc", diff, diff)
+        d2[ids < 0] = np.inf
+        top = np.argsort(d2, axis=1, kind="stable")[:, :k]
+        d2, ids = np.take_along_axis(d2, top, 1), np.take_along_axis(ids, top, 1)
+        ids[~np.isfinite(d2)] = -1
+        return d2, ids
+
     def _rebuild(self, points: np.ndarray, first_id: int) -> None:
         n = len(points)
         nlist = self.nlist(n)
+        varying = points.max(0) != points.min(0)
+        varying[np.argmax(varying)] = True  # at least one dimension is indexed
+        self.kept, self.dropped = np.flatnonzero(varying), np.flatnonzero(~varying)
+        self.constants = np.ascontiguousarray(points[0, self.dropped], np.float32)
+        reduced = self._reduce(points)
         rng = np.random.default_rng(self.seed + n)
         # 32 points per centroid and 10 k-means iterations: the centroids only route the
         # search (every probed list is scanned exactly), so a rough clustering suffices and
         # a retraining at 10^6 points stays a few seconds. The newest eighth is held out of the
         # sample: the calibration queries come from it, as later batches arrive after training.
         older = n - max(1, n // 8)
-        sample = points[rng.choice(older, size=min(older, 32 * nlist), replace=False)]
-        quantizer = faiss.IndexFlatL2(self.dim)
-        index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
+        sample = reduced[rng.choice(older, size=min(older, 32 * nlist), replace=False)]
+        quantizer = faiss.IndexFlatL2(len(self.kept))
+        index = faiss.IndexIVFScalarQuantizer(quantizer, len(self.kept), nlist, faiss.ScalarQuantizer.QT_fp16,
+                                              faiss.METRIC_L2, False)
         index.cp.seed, index.cp.niter, index.cp.min_points_per_centroid = self.seed, 10, 16
         with faiss_threads():
-            index.train(np.ascontiguousarray(sample, np.float32))
-            index.add_with_ids(np.ascontiguousarray(points, np.float32), np.arange(first_id, first_id + n, dtype=np.int64))
+            index.train(sample)
+            index.add_with_ids(reduced, np.arange(first_id, first_id + n, dtype=np.int64))
+        del reduced
         self.index, self.trained_size = index, n
         self.trainings += 1
         self.removed_below = first_id
@@ -251,17 +303,19 @@ class GrowingIndex:
         :meth:`end_chunks`."""
         if self.index is None:
             return None
-        queries = np.ascontiguousarray(queries, np.float32)
+        full = np.ascontiguousarray(queries, np.float32)
+        queries = self._reduce(full)
         with faiss_threads():
             coarse, probes = self._quantizer.search(queries, self.index.nprobe)
-        if self.dim >= GROUPED_FROM_DIM and len(queries) * self.index.nprobe >= GROUPED_QUERIES_PER_LIST * self.index.nlist:
-            d2, ids, scanned = self._search_grouped(queries, k, probes)
+        if self.index.d >= GROUPED_FROM_DIM and len(queries) * self.index.nprobe >= GROUPED_QUERIES_PER_LIST * self.index.nlist:
+            d2, ids, scanned = self._search_grouped(queries, RERANK * k, probes)
         else:
             stats = faiss.cvar.indexIVF_stats
             stats.reset()
             with faiss_threads():
-                d2, ids = self.index.search_preassigned(queries, k, probes, coarse)
+                d2, ids = self.index.search_preassigned(queries, RERANK * k, probes, coarse)
             scanned = stats.ndis
+        d2, ids = self._rerank(full, ids, k)
         self._scanned += scanned
         self._expected += len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
         return d2, ids, probes, coarse
@@ -271,7 +325,7 @@ class GrowingIndex:
         probing a list are scored against it in one matrix product and merged into their running
         k best. For long vectors this reads each list once per chunk of queries instead of once
         per query (faiss's per-query scan is memory-bound there: ~5x slower at 380 dims)."""
-        nq, nprobe = len(queries), probes.shape[1]
+        (nq, dim), nprobe = queries.shape, probes.shape[1]
         invlists = faiss.extract_index_ivf(self.index).invlists
         q = torch.from_numpy(queries)
         q_sq = (q * q).sum(1)
@@ -286,8 +340,8 @@ class GrowingIndex:
             if n == 0:
                 continue
             rows = torch.from_numpy(order[lo:hi] // nprobe)  # each query probes a list at most once
-            x = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_codes(lst), n * self.dim * 4)
-                                 .view(np.float32).reshape(n, self.dim))
+            x = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_codes(lst), n * dim * 2)  # float16 codes
+                                 .view(np.float16).reshape(n, dim).astype(np.float32))
             x_ids = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_ids(lst), n).view(np.int64))
             d2 = (q_sq[rows, None] + (x * x).sum(1)[None, :] - 2.0 * (q[rows] @ x.T)).clamp_min_(0.0)
             cand_d = torch.cat([best_d[rows], d2], 1)
@@ -302,15 +356,18 @@ class GrowingIndex:
         return d2, ids, scanned
 
     def search_within(self, points: np.ndarray, first_id: int, k: int, probes: np.ndarray,
-                      coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """IVF search of ``points`` among themselves, routed by the index's own centroids
         (``probes``/``coarse``: their probed lists from :meth:`search_chunk`, the first one each
         point's own): merged with :meth:`search_chunk` over the indexed points, it is the search
-        of an index holding both (each probed list scanned whole), without adding them first."""
-        own = faiss.IndexIVFFlat(self._quantizer, self.dim, self.index.nlist)
+        of an index holding both (each probed list scanned whole), without adding them first.
+        ``None`` when the points vary in a dimension left out of the index (it must be retrained)."""
+        if not self.holds(points):
+            return None
+        own = faiss.IndexIVFFlat(self._quantizer, self.index.d, self.index.nlist)
         own.nprobe = probes.shape[1]
         stats = faiss.cvar.indexIVF_stats
-        points = np.ascontiguousarray(points, np.float32)
+        points = self._reduce(points)
         ids = np.arange(first_id, first_id + len(points), dtype=np.int64)
         assign = np.ascontiguousarray(probes[:, 0], np.int64)  # named: swig_ptr keeps no reference
         with faiss_threads():
@@ -333,8 +390,10 @@ class GrowingIndex:
             return knn_distances(queries, points, k)
         stats = faiss.cvar.indexIVF_stats
         stats.reset()
+        queries = np.ascontiguousarray(queries, np.float32)
         with faiss_threads():
-            d2, ids = self.index.search(np.ascontiguousarray(queries, np.float32), k)
+            _, ids = self.index.search(self._reduce(queries), RERANK * k)
+        d2, ids = self._rerank(queries, ids, k)
         expected = len(queries) * self.index.nprobe * self.index.ntotal / self.index.nlist
         self.scan_ratio = stats.ndis / max(expected, 1.0)
         short = (ids < 0).any(1)  # probed lists held fewer than k points: answer those exactly
