@@ -24,13 +24,14 @@ def make(process):
     return Critics(OBS_DIM, (16, 16), 1e-3, 0.5, process=process)
 
 
-def run(c):
+def run(c, wait=True):
     out = []
     for seed in range(3):
         obs, rets, perms = batch(seed)
         out.append(c.values([obs, obs[:7]]))
         c.fit(obs, rets if seed != 1 else {"ex": rets["ex"]}, perms, MB)  # SA-RL-like update: one stream only
-        out.append(c.fit_result())
+        if wait:
+            out.append(c.fit_result())
     return out, c.state_dict()
 
 
@@ -51,6 +52,23 @@ def test_process_and_local_fits_are_identical():
             for name in sa[k]:
                 assert torch.equal(sa[k][name], sb[k][name]), (k, name)
     assert sa["opt_in"]["state"][0]["step"] == sb["opt_in"]["state"][0]["step"] == 2 * EPOCHS * N // MB
+
+
+def test_a_fit_not_waited_for_ends_before_the_next_request():
+    """The trainer does not wait for the fit: the next values() (next batch) come from the fitted critics."""
+    local, remote = make(False), make(True)
+    try:
+        (a, sa), (b, sb) = run(local), run(remote, wait=False)
+    finally:
+        remote.close()
+    for x, y in zip(a[::2], b):
+        for k in x:
+            for u, v in zip(x[k], y[k]):
+                np.testing.assert_array_equal(u, v)
+    for k in sa:
+        if k.startswith("critic_"):
+            for name in sa[k]:
+                assert torch.equal(sa[k][name], sb[k][name]), (k, name)
 
 
 def test_loaded_state_reaches_the_worker():
@@ -75,9 +93,10 @@ def test_misuse_and_a_dead_worker_give_clear_errors():
     with pytest.raises(RuntimeError, match="no fit was started"):
         c.fit_result()
     c.fit(obs, rets, perms, MB)
-    with pytest.raises(RuntimeError, match="was not collected"):
-        c.fit(obs, rets, perms, MB)
-    c.fit_result()
+    c.fit(obs, rets, perms, MB)  # the first fit's result is superseded, not mixed in
+    assert len(c.fit_result()["ex"]) == len(perms) * (len(obs) // MB)
+    with pytest.raises(RuntimeError, match="no fit was started"):
+        c.fit_result()
     c._proc.kill()
     c._proc.wait()
     with pytest.raises(RuntimeError, match="critics' worker process has died.*--no-critic-process"):

@@ -117,8 +117,11 @@ def _serve(fd: int) -> None:
 class Critics:
     """Value networks of the extrinsic and intrinsic streams (``critic_ex``, ``critic_in``).
 
-    :meth:`fit` starts one update of the critics; :meth:`fit_result` waits for it and
-    returns the minibatch losses. In between the caller runs the policy's epochs."""
+    :meth:`fit` starts one update of the critics and returns at once; the worker's reply
+    (the minibatch losses, kept for :meth:`fit_result`) is received by the next request, so
+    the fit overlaps whatever the caller does next: the policy's epochs and the next
+    collection, whose values (:meth:`values`) the worker computes after the fit, with the
+    fitted critics — the same numbers as a fit waited for."""
 
     def __init__(self, obs_dim: int, hidden: tuple[int, ...], lr: float, max_grad_norm: float, *,
                  process: bool = False, threads: int = 1):
@@ -191,8 +194,8 @@ class Critics:
 
     def fit(self, obs: np.ndarray, returns: dict[str, np.ndarray], perms: np.ndarray, minibatch: int) -> None:
         """Start one update of the critics of ``returns``' streams over the minibatches of ``perms`` (epochs, N)."""
-        if self._fitting or self._pending is not None:
-            raise RuntimeError("Critics.fit: the previous fit's result was not collected")
+        self._collect()  # a fit still running ends first (the worker does one request at a time)
+        self._pending = None  # an uncollected result of an earlier fit is superseded
         # the batch the worker was last asked to value is not sent again (the games' batches are ~25 MB)
         same = obs is self._values_obs
         self._values_obs = None
@@ -208,7 +211,7 @@ class Critics:
         self._fitting = True
 
     def fit_result(self) -> dict[str, list[float]]:
-        """Wait for the fit started last; its per-minibatch losses per stream."""
+        """Wait for the fit started last; its per-minibatch losses per stream (once)."""
         self._collect()
         if self._pending is None:
             raise RuntimeError("Critics.fit_result: no fit was started")

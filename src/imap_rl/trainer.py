@@ -137,6 +137,9 @@ class AttackConfig:
         return cls(**d, ppo=ppo, bonus=bonus)
 
 
+#: Columns of metrics.csv, one row per update. loss_v_ex / loss_v_in: 0.5·mean((V(s) - R)²) of each
+#: stream's critic on the batch before its fit (the fit overlaps the next collection); t_*: the
+#: update's wall time in collection, bonus and PPO update; rss_mb: peak memory of the trainer's process.
 METRIC_FIELDS = ("update", "step", "time_s", "fps", "asr", "victim_return", "victim_return_recent", "episode_length",
                  "episodes", "r_ex", "r_in", "tau", "lambda", "loss_pi", "loss_v_ex", "loss_v_in", "loss_mimic",
                  "entropy", "approx_kl", "clipfrac", "ev_ex", "ev_in", "t_collect", "t_bonus", "t_learn", "rss_mb")
@@ -271,7 +274,8 @@ class Trainer:
             adv, ret = gae(norm(rewards, done), v, v_next, term, done, p.gamma, p.gae_lambda)
             streams[name] = (adv.reshape(-1), ret.reshape(-1), v.reshape(-1))
         # every epoch's minibatch order, drawn up front: the critics fit on the same minibatches,
-        # possibly in their own process, while the policy's epochs run here (imap_rl.critics)
+        # possibly in their own process, while the policy's epochs and the next collection run
+        # here; nothing waits for that fit until the next batch's values (imap_rl.critics)
         perms = torch.stack([torch.randperm(N, generator=self.gen) for _ in range(p.epochs)])
         self.critics.fit(obs_flat, {k: v[1].astype(np.float32) for k, v in streams.items()}, perms.numpy(), p.minibatch)
         obs = torch.from_numpy(obs_flat)
@@ -304,10 +308,10 @@ class Trainer:
                 stats["loss_pi"].append(loss_pi.item())
                 stats["clipfrac"].append(clipfrac.item())
                 stats["entropy"].append(ent.item())
-        losses_v = self.critics.fit_result()
         out = {k: float(np.mean(v)) if v else float("nan") for k, v in stats.items()}
-        for name in ("ex", "in"):
-            out[f"loss_v_{name}"] = float(np.mean(losses_v[name])) if name in losses_v else float("nan")
+        for name in ("ex", "in"):  # the critic's loss on this batch before its fit (the fit is not waited for)
+            out[f"loss_v_{name}"] = (float(0.5 * np.mean((streams[name][2] - streams[name][1]) ** 2))
+                                     if name in streams else float("nan"))
         out["ev_ex"] = explained_variance(streams["ex"][2], streams["ex"][1])
         out["ev_in"] = explained_variance(streams["in"][2], streams["in"][1]) if "in" in streams else float("nan")
         return out

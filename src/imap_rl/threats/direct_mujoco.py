@@ -9,8 +9,8 @@ at once in numpy, with the formulas and constants of the v4 environments (read f
 environment objects). Dynamics and results are identical — tests compare every step with
 ``env.step`` bit for bit. Resets, seeding and rendering stay with the Gymnasium objects.
 
-With ``threads > 1`` the MuJoCo calls of disjoint groups of environments run in a thread
-pool (the bindings release the GIL inside ``mj_step``), which uses several cores without
+With ``threads > 1`` the MuJoCo calls of disjoint groups of environments run in the calling
+thread and ``threads - 1`` helper threads (the bindings release the GIL inside ``mj_step``), which uses several cores without
 worker processes; the environments are independent, so the results do not change.
 
 Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are handled;
@@ -43,7 +43,8 @@ class DirectStepper:
     def __init__(self, envs: list[gym.Env], kind: str, threads: int = 1):
         self.kind = kind
         self.threads = max(1, min(threads, len(envs)))
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="mj_step") if self.threads > 1 else None
+        # the calling thread steps the first group itself: threads - 1 helpers
+        self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="mj_step") if self.threads > 1 else None
         self.u = [e.unwrapped for e in envs]
         u0 = self.u[0]
         self.model = u0.model
@@ -69,9 +70,11 @@ class DirectStepper:
         if self._pool is None or len(datas) < 2 * self.threads:
             self._simulate(datas, actions)
         else:
-            bounds = np.linspace(0, len(datas), self.threads + 1).astype(int)
-            list(self._pool.map(lambda b: self._simulate(datas[b[0]:b[1]], actions[b[0]:b[1]]),
-                                itertools.pairwise(bounds)))
+            (lo, hi), *rest = itertools.pairwise(np.linspace(0, len(datas), self.threads + 1).astype(int))
+            helpers = [self._pool.submit(self._simulate, datas[a:b], actions[a:b]) for a, b in rest]
+            self._simulate(datas[lo:hi], actions[lo:hi])
+            for h in helpers:
+                h.result()
         after = self._xy(datas)
         vel = (after - before) / self.dt
         qpos = np.array([d.qpos for d in datas])
