@@ -241,3 +241,21 @@ def test_critics_in_their_own_process_give_the_same_run(tmp_path, method):
     for key in ("critic_ex", "critic_in", "opt_ex", "opt_in", "actor"):
         equal(a[key], b[key], key)
     assert a["opt_in"]["state"][0]["step"] > 0  # the checkpoint holds the worker's trained critics
+
+
+def test_gymnasium_backend_gives_the_same_run(tmp_path):
+    """--sim-backend gymnasium (each env.step) and the default direct stepping: identical dynamics, same run."""
+    from imap_rl.trainer import build_threat
+
+    for backend, direct in (("gymnasium", False), ("direct", True)):
+        threat = build_threat(tiny(sim_backend=backend), 2)
+        assert (threat._direct is not None) is direct
+        threat.close()
+    attack(tiny(method="pc", sim_backend="gymnasium"), run_dir=tmp_path / "gym")
+    attack(tiny(method="pc"), run_dir=tmp_path / "direct")
+    ra = metrics(tmp_path / "gym")
+    assert len(ra) == 2
+    assert_same_metrics(ra, metrics(tmp_path / "direct"))
+    with pytest.raises(ImapError, match="unknown --sim-backend 'envpool'; choose from direct, gymnasium"):
+        attack(tiny(sim_backend="envpool"), run_dir=tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()

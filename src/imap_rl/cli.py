@@ -162,6 +162,7 @@ def attack(
     envs: int = typer.Option(AttackConfig.envs, help="Parallel environments."),
     workers: int = typer.Option(AttackConfig.workers, help="Processes stepping environments and victim (2 uses both cores)."),
     sim_threads: int = typer.Option(AttackConfig.sim_threads, help="Threads running MuJoCo inside each process (single-agent tasks; same results)."),
+    sim_backend: str = typer.Option(AttackConfig.sim_backend, help="Single-agent simulation: direct (vectorised stepping of the same MuJoCo models; identical results, faster) or gymnasium (env.step)."),
     critic_process: bool = typer.Option(AttackConfig.critic_process, "--critic-process/--no-critic-process",
                                         help="Fit the two critics in a second process beside the policy's PPO epochs (same results)."),
     steps_per_update: int = typer.Option(AttackConfig.steps_per_update, help="Transitions per PPO update."),
@@ -185,7 +186,8 @@ def attack(
     cfg = None
     if resume is None:
         cfg = AttackConfig(task=task, victim=victim, method=method, schedule=schedule, steps=steps, seed=seed, eps=eps,
-                           norm=norm, threat=threat, envs=envs, workers=workers, sim_threads=sim_threads, critic_process=critic_process,
+                           norm=norm, threat=threat, envs=envs, workers=workers, sim_threads=sim_threads, sim_backend=sim_backend,
+                           critic_process=critic_process,
                            steps_per_update=steps_per_update, eta=eta,
                            white_box=white_box, eval_episodes=eval_episodes, checkpoint_every=checkpoint_every,
                            snapshot_every=snapshot_every,

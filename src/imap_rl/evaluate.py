@@ -183,11 +183,17 @@ def versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "torch": torch.__version__}
 
 
+#: Simulation backends of the single-agent tasks: ``direct`` (imap_rl.threats.direct_mujoco: the same
+#: MuJoCo models and calls, bookkeeping vectorised in numpy; identical results, tested) or ``gymnasium``.
+SIM_BACKENDS = ("direct", "gymnasium")
+
+
 def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat: str = "observation",
                 eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
                 deterministic: bool = True, seed: int = 0, render_mode: str | None = None,
-                sim_threads: int = 1) -> SlotThreat:
-    """The threat environment of a task: observation/action perturbation, or the opponent in a game."""
+                sim_threads: int = 1, sim_backend: str = "direct") -> SlotThreat:
+    """The threat environment of a task: observation/action perturbation, or the opponent in a game
+    (``sim_backend``: one of :data:`SIM_BACKENDS`, single-agent tasks)."""
     from .threats import SingleAgentThreat
     from .victims import load_victim
 
@@ -201,7 +207,7 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
                               render_mode=render_mode)
     return SingleAgentThreat(task, victim, n_envs, kind=threat, eps=eps, norm=norm, white_box=white_box,  # type: ignore[arg-type]
                              victim_deterministic=deterministic, victim_rng=rng, render_mode=render_mode,
-                             sim_threads=sim_threads)
+                             sim_threads=sim_threads, direct=sim_backend == "direct")
 
 
 def baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim: int) -> dict[str, Attack | None]:

@@ -21,7 +21,7 @@ from .adversary import Adversary
 from .bonuses import METHODS, BonusBatch, BonusConfig, IntrinsicBonus
 from .critics import Critics
 from .errors import ImapError
-from .evaluate import make_threat
+from .evaluate import SIM_BACKENDS, make_threat
 from .ppo import (
     GaussianPolicy,
     PPOConfig,
@@ -84,6 +84,9 @@ class AttackConfig:
     sim_threads: int = 2
     """Threads running MuJoCo's steps inside each process (single-agent tasks; results unchanged;
     on this 2-core machine 2 threads gave −1 … +17 % steps/s, docs/performance.md)."""
+    sim_backend: str = "direct"
+    """Simulation of the single-agent tasks: direct (our vectorised stepping of the same MuJoCo
+    models, identical dynamics and results, faster) or gymnasium (each environment's env.step)."""
     critic_process: bool = True
     """Fit the two critics in a second process while the policy's PPO epochs run (same results;
     the update's larger part moves to the second core, docs/performance.md)."""
@@ -117,6 +120,8 @@ class AttackConfig:
             raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
         if not 0 <= self.bonus.xi <= 1:
             raise ImapError(f"--xi must be in [0, 1], got {self.bonus.xi}")
+        if self.sim_backend not in SIM_BACKENDS:
+            raise ImapError(f"unknown --sim-backend '{self.sim_backend}'; choose from {', '.join(SIM_BACKENDS)}")
         if self.sim_threads < 1:
             raise ImapError(f"--sim-threads must be ≥ 1, got {self.sim_threads}")
         if not 1 <= self.workers <= self.envs:
@@ -147,7 +152,7 @@ METRIC_FIELDS = ("update", "step", "time_s", "fps", "asr", "victim_return", "vic
 
 def build_threat(cfg: AttackConfig, n_envs: int) -> SlotThreat:
     return make_threat(cfg.task, cfg.victim, n_envs, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
-                       white_box=cfg.white_box, sim_threads=cfg.sim_threads)
+                       white_box=cfg.white_box, sim_threads=cfg.sim_threads, sim_backend=cfg.sim_backend)
 
 
 def build_training_threat(cfg: AttackConfig) -> ThreatEnv:
@@ -160,7 +165,7 @@ def build_training_threat(cfg: AttackConfig) -> ThreatEnv:
 
     build_threat(cfg, 1).close()  # fail here, with a clear error, before any worker starts
     factory = functools.partial(make_threat, cfg.task, cfg.victim, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,
-                                white_box=cfg.white_box, sim_threads=cfg.sim_threads)
+                                white_box=cfg.white_box, sim_threads=cfg.sim_threads, sim_backend=cfg.sim_backend)
     return ParallelThreat(factory, cfg.envs, cfg.workers)
 
 
