@@ -5,4 +5,11 @@ import os as _os
 if not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
 
+# One BLAS thread for numpy's and faiss's OpenBLAS (read when the libraries load, so set before
+# numpy is imported): their matrices here are small (victim networks on a batch of environments),
+# and with torch loaded, OpenBLAS threads competing with the simulation threads made one 64 × 380
+# game-victim forward pass take 16 ms instead of 0.07 ms (docs/performance.md). A user who
+# imports numpy before imap_rl, or sets the variable, keeps their own setting.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 __version__ = "0.1.0"

@@ -25,7 +25,8 @@ from .buffer import StateBuffer
 
 # faiss's own OpenBLAS (bundled with faiss-cpu, separate from numpy's) spins its threads
 # against the simulation while the background worker searches; one thread unless the user
-# chose otherwise (benchmarks/throughput.py: PC update 1.75 → 1.31 s on Hopper)
+# chose otherwise (benchmarks/throughput.py: PC update 1.75 → 1.31 s on Hopper). The package's
+# __init__ sets it first (before numpy loads); repeated here for a direct import of this module.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 try:
     import faiss
