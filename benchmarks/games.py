@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import imap_rl  # noqa: F401, I001 — first: its thread settings apply before numpy loads, as for `imap-rl`
 import mujoco
 import numpy as np
 

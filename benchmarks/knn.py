@@ -33,6 +33,7 @@ import json
 import time
 from pathlib import Path
 
+import imap_rl  # noqa: F401, I001 — first: its thread settings apply before numpy loads, as for `imap-rl`
 import numpy as np
 import torch
 from _states import run_history, trajectories
