@@ -10,8 +10,9 @@ environment objects). Dynamics and results are identical — tests compare every
 ``env.step`` bit for bit. Resets, seeding and rendering stay with the Gymnasium objects.
 
 With ``threads > 1`` the MuJoCo calls of disjoint groups of environments run in the calling
-thread and ``threads - 1`` helper threads (the bindings release the GIL inside ``mj_step``), which uses several cores without
-worker processes; the environments are independent, so the results do not change.
+thread and ``threads - 1`` helper threads (the bindings release the GIL inside ``mj_step``),
+which uses several cores without worker processes; the environments are independent, so the
+results do not change.
 
 Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are handled;
 :func:`direct_stepper` returns ``None`` for anything else and the caller keeps ``env.step``.
