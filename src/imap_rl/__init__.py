@@ -8,8 +8,9 @@ if not _os.environ.get("DISPLAY"):
 # One BLAS thread for numpy's and faiss's OpenBLAS (read when the libraries load, so set before
 # numpy is imported): their matrices here are small (victim networks on a batch of environments),
 # and with torch loaded, OpenBLAS threads competing with the simulation threads made one 64 × 380
-# game-victim forward pass take 16 ms instead of 0.07 ms (docs/performance.md). A user who
-# imports numpy before imap_rl, or sets the variable, keeps their own setting.
+# game-victim forward pass take 16 ms instead of 0.07 ms; faiss's own threads spinning beside the
+# background kNN search slowed a Hopper PC update from 1.31 to 1.75 s (docs/performance.md). A
+# user who imports numpy before imap_rl, or sets the variable, keeps their own setting.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"

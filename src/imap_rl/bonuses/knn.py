@@ -23,11 +23,8 @@ import torch
 
 from .buffer import StateBuffer
 
-# faiss's own OpenBLAS (bundled with faiss-cpu, separate from numpy's) spins its threads
-# against the simulation while the background worker searches; one thread unless the user
-# chose otherwise (benchmarks/throughput.py: PC update 1.75 → 1.31 s on Hopper). The package's
-# __init__ sets it first (before numpy loads); repeated here for a direct import of this module.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# faiss's bundled OpenBLAS runs one thread: imap_rl/__init__.py sets OPENBLAS_NUM_THREADS
+# (any import of this module runs it first)
 try:
     import faiss
 except ImportError:  # pragma: no cover - faiss-cpu is a dependency; torch is the fallback
