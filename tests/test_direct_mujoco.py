@@ -62,13 +62,14 @@ def test_direct_termination_rules_match_gymnasium(zoo, task_name, joint, value):
 def test_simulation_threads_do_not_change_results(zoo):
     task = get_task("ant")
     victim = load_victim("zoo:PPO/ant", task)
-    threats = [SingleAgentThreat(task, victim, 6, sim_threads=n) for n in (1, 3)]
-    assert threats[1]._direct.threads == 3
+    n = 13  # 7 chunks of DirectStepper.chunk = 2 environments, the last one partial
+    threats = [SingleAgentThreat(task, victim, n, sim_threads=k) for k in (1, 3)]
+    assert threats[1]._direct.threads == 3 and threats[1]._direct.chunk == 2
     for t in threats:
         t.reset(seed=1)
     rng = np.random.default_rng(1)
     for _ in range(20):
-        a = rng.uniform(-1, 1, size=(6, threats[0].act_dim)).astype(np.float32)
+        a = rng.uniform(-1, 1, size=(n, threats[0].act_dim)).astype(np.float32)
         out = [t.step(a) for t in threats]
         np.testing.assert_array_equal(out[0].next_obs, out[1].next_obs)
         np.testing.assert_array_equal(out[0].reward, out[1].reward)

@@ -9,17 +9,17 @@ at once in numpy, with the formulas and constants of the v4 environments (read f
 environment objects). Dynamics and results are identical — tests compare every step with
 ``env.step`` bit for bit. Resets, seeding and rendering stay with the Gymnasium objects.
 
-With ``threads > 1`` the MuJoCo calls of disjoint groups of environments run in the calling
-thread and ``threads - 1`` helper threads (the bindings release the GIL inside ``mj_step``),
-which uses several cores without worker processes; the environments are independent, so the
-results do not change.
+With ``threads > 1`` the MuJoCo calls run in the calling thread and ``threads - 1`` helper
+threads (the bindings release the GIL inside ``mj_step``), which take small chunks of
+environments from one queue until none is left; this uses several cores without worker
+processes, and since the environments are independent the results do not change.
 
 Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are handled;
 :func:`direct_stepper` returns ``None`` for anything else and the caller keeps ``env.step``.
 """
 from __future__ import annotations
 
-import itertools
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -40,6 +40,8 @@ class DirectStepper:
     """Steps a subset of ``envs`` (all of one v4 task) with vectorised bookkeeping."""
 
     KINDS = ("Hopper", "Walker2d", "HalfCheetah", "Ant")
+    chunk = 2
+    """Environments per work item of the MuJoCo threads."""
 
     def __init__(self, envs: list[gym.Env], kind: str, threads: int = 1):
         self.kind = kind
@@ -71,9 +73,11 @@ class DirectStepper:
         if self._pool is None or len(datas) < 2 * self.threads:
             self._simulate(datas, actions)
         else:
-            (lo, hi), *rest = itertools.pairwise(np.linspace(0, len(datas), self.threads + 1).astype(int))
-            helpers = [self._pool.submit(self._simulate, datas[a:b], actions[a:b]) for a, b in rest]
-            self._simulate(datas[lo:hi], actions[lo:hi])
+            # the threads take chunks from one queue until it is empty: a thread that the OS
+            # (or the critics' process) holds up does fewer, and none waits for a fixed share
+            starts = iter(range(0, len(datas), self.chunk))  # next() on it is atomic under the GIL
+            helpers = [self._pool.submit(self._drain, starts, datas, actions) for _ in range(self.threads - 1)]
+            self._drain(starts, datas, actions)
             for h in helpers:
                 h.result()
         after = self._xy(datas)
@@ -108,6 +112,11 @@ class DirectStepper:
         obs = np.concatenate([qpos[:, 1:], np.clip(qvel, -10, 10)], axis=1)
         reward = (forward + self._healthy_reward(healthy)) - ctrl_cost
         return DirectStep(obs, reward, self._terminated(healthy), vx)
+
+    def _drain(self, starts: Iterator[int], datas: list[mujoco.MjData], actions: np.ndarray) -> None:
+        c = self.chunk
+        for s in starts:
+            self._simulate(datas[s:s + c], actions[s:s + c])
 
     def _simulate(self, datas: list[mujoco.MjData], actions: np.ndarray) -> None:
         model, fs = self.model, self.frame_skip
