@@ -152,6 +152,19 @@ class Sb3:
         self.venv.close()
 
 
+def cpu_model() -> str:
+    """The processor's name (ratios between sessions' runs differ with the host this VM lands on)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or "unknown"
+
+
 def _split(s: dict[str, float]) -> str:
     tot = s["wall"]
     return (f"update {tot:.2f} s: collect {100 * s['t_collect'] / tot:.0f} % / bonus {100 * s['t_bonus'] / tot:.0f} % "
@@ -213,7 +226,8 @@ def main() -> None:
     args = p.parse_args()
     if args.only and (unknown := set(args.only) - set(LABELS)):
         p.error(f"--only: unknown configuration(s) {', '.join(sorted(unknown))}; choose from {', '.join(LABELS)}")
-    out = {}
+    out: dict[str, Any] = {"cpu": f"{cpu_model()}, {CORES} cores"}
+    print(f"CPU: {out['cpu']}", flush=True)
     for task in args.tasks:
         hist, source = None, None
         if args.pc_updates:
