@@ -2,6 +2,7 @@
 
     python experiments/grid.py dense-ppo            # run (or continue) the grid
     python experiments/grid.py dense-ppo --table    # only rebuild the table from finished runs
+    python experiments/grid.py ysnp-20m --progress  # where the unfinished runs stand (progress.md)
 
 Run directories go to ``runs/experiments/<grid>/<name>`` (not committed: checkpoints are
 large); a finished run has ``evaluation.json``, an unfinished one is resumed with
@@ -19,6 +20,7 @@ restart empty and refill from the next updates; at the ysnp cap of 10^5 states t
 from __future__ import annotations
 
 import argparse
+import csv
 import io
 import json
 import os
@@ -161,6 +163,10 @@ def carry_all(grid: str) -> None:
             print(time.strftime("%H:%M:%S"), f"{name}: carry failed ({exc})", flush=True)
         if (RUNS / grid / name / "evaluation.json").exists():
             shutil.rmtree(_carry_dir(grid, name), ignore_errors=True)  # finished: its results are in the table
+    try:
+        progress(grid, quiet=True)
+    except Exception as exc:  # noqa: BLE001 — a report must never stop the runs
+        print(time.strftime("%H:%M:%S"), f"progress.md not written ({exc})", flush=True)
 
 
 def _committed_rows(grid: str) -> dict[str, dict]:
@@ -241,6 +247,65 @@ def table(grid: str) -> None:
     _write_md(out, lines)
 
 
+def _steps_asked(args: list[str]) -> int:
+    return int(args[args.index("--steps") + 1])
+
+
+def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
+    """Print and write ``experiments/<grid>/progress.md``: each run's steps, its training-batch
+    success rate (games) or victim return per million steps, and the hours left at its recent
+    rate; read from the run directory, else from the committed carry."""
+    lines = [f"# Grid `{grid}`: progress", "",
+             f"Rebuild: `python experiments/grid.py {grid} --progress`. Training-batch figures (the episodes that ended "
+             "in each update's collection, stochastic adversary), not the final 200-episode evaluation.", "",
+             "| run | state | steps | last update | recent | per million steps | hours left at the recent median rate |",
+             "|---|---|---|---|---|---|---|"]
+    for name, args in GRIDS[grid]:
+        run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
+        src = run_dir if (run_dir / "metrics.csv").exists() else carry
+        total = _steps_asked(args)
+        if (run_dir / "evaluation.json").exists() or name in _committed_rows(grid):
+            lines.append(f"| {name} | finished | {total:,} | | | | |")
+            continue
+        if not (src / "metrics.csv").exists():
+            lines.append(f"| {name} | not started | 0 / {total:,} | | | | |")
+            continue
+        rows = [r for r in csv.DictReader(io.StringIO((src / "metrics.csv").read_text()))]
+        if not rows:
+            lines.append(f"| {name} | started | 0 / {total:,} | | | | |")
+            continue
+        f = lambda r, k: float(r[k])  # noqa: E731
+        game = not np.isnan(f(rows[-1], "asr"))
+        key = "asr" if game else "victim_return"
+
+        def mean_of(rs: list[dict]) -> float:  # per episode: weighted by each update's finished episodes
+            w = np.array([f(r, "episodes") for r in rs])
+            v = np.array([f(r, key) for r in rs])
+            ok = (w > 0) & np.isfinite(v)
+            return float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
+
+        fmt = (lambda x: f"{100 * x:.1f} %") if game else (lambda x: f"{x:.0f}")  # noqa: E731
+        recent = rows[-window:]
+        bins = {}
+        for r in rows:
+            bins.setdefault(int(f(r, "step") - 1) // 1_000_000, []).append(r)
+        curve = " · ".join(fmt(mean_of(v)) for _, v in sorted(bins.items()))
+        rate = float(np.median([f(r, "fps") for r in recent]))  # the median: robust to the odd paused update
+        step = int(f(rows[-1], "step"))
+        left = (total - step) / rate / 3600 if rate > 0 else float("nan")
+        lines.append(f"| {name} | {'running here' if src == run_dir else 'carried'} | {step:,} / {total:,} | "
+                     f"{rows[-1]['update']} | {fmt(mean_of(recent))} (last {len(recent)} updates) | {curve} | "
+                     f"{left:.1f} ({rate:.0f} steps/s) |")
+    out = ROOT / grid
+    out.mkdir(exist_ok=True)
+    text = "\n".join(lines) + "\n"
+    tmp = out / ".progress.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(out / "progress.md")
+    if not quiet:
+        print(text, end="")
+
+
 def _header(grid: str, intro: str, columns: tuple[str, ...]) -> list[str]:
     return [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
             intro, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
@@ -274,9 +339,13 @@ def main() -> None:
     p.add_argument("--carry-every", type=float, default=10.0, metavar="MIN",
                    help="minutes between copies of unfinished runs' checkpoints to experiments/<grid>/carry/")
     p.add_argument("--carry", action="store_true", help="only copy the unfinished runs' checkpoints once, then exit")
+    p.add_argument("--progress", action="store_true",
+                   help="only print and write experiments/<grid>/progress.md (steps, training-batch ASR, hours left)")
     args = p.parse_args()
     if args.table:
         return table(args.grid)
+    if args.progress:
+        return progress(args.grid)
     if args.carry:
         return carry_all(args.grid)
     stop = threading.Event()
