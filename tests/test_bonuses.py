@@ -215,15 +215,16 @@ def test_streamed_pc_state_round_trip_waits_for_the_worker():
         pc.finish()
 
 
-def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch):
+@pytest.mark.parametrize("dim", [160, 81])  # 81: Ant's indexed dimensions
+def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch, dim):
     import imap_rl.bonuses.knn as knn
 
     rng = np.random.default_rng(10)
-    pc = PolicyCoverage(160, k=5, capacity=6_000, exact_below=1_000, nprobe=8)
-    pc(rng.normal(size=(6_000, 160)).astype(np.float32))
-    q = rng.normal(size=(1500, 160)).astype(np.float32)
+    pc = PolicyCoverage(dim, k=5, capacity=6_000, exact_below=1_000, nprobe=8)
+    pc(rng.normal(size=(6_000, dim)).astype(np.float32))
+    q = rng.normal(size=(1500, dim)).astype(np.float32)
     nprobe, nlist = pc.index.index.nprobe, pc.index.index.nlist
-    assert 160 >= knn.GROUPED_FROM_DIM and 1500 * nprobe >= knn.GROUPED_QUERIES_PER_LIST * nlist  # grouped path
+    assert dim >= knn.GROUPED_FROM_DIM and 1500 * nprobe >= knn.GROUPED_QUERIES_PER_LIST * nlist  # grouped path
     d_grouped, i_grouped, _, _ = pc.index.search_chunk(q, 6)
     monkeypatch.setattr(knn, "GROUPED_FROM_DIM", 10**9)
     d_faiss, i_faiss, _, _ = pc.index.search_chunk(q, 6)

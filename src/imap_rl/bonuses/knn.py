@@ -117,10 +117,12 @@ TARGET_RECALL, TARGET_RHO, CALIBRATION_QUERIES = 0.96, 0.99, 256
 RERANK = 2
 #: Retrain early when a search scanned this many times the points of ``nprobe`` average lists.
 MAX_SCAN_RATIO = 4.0
-#: From this dimension on, and when a list is probed by this many queries of a chunk on
-#: average, background searches score each probed list against all its queries in one
-#: matrix product (the games' 380-dim states) instead of faiss's per-query scan.
-GROUPED_FROM_DIM, GROUPED_QUERIES_PER_LIST = 128, 16
+#: From this (indexed) dimension on, and when a list is probed by this many queries of a chunk
+#: on average, background searches score each probed list against all its queries in one
+#: matrix product (Ant's 81 indexed dims, the games' 380) instead of faiss's per-query scan,
+#: which is memory-bound for long vectors. At 10^6 real states (docs/performance.md, session 6):
+#: Ant 81 dims 2.0 s grouped vs 5.4 s faiss per update; Hopper 11 dims 1.8 vs 0.94 s.
+GROUPED_FROM_DIM, GROUPED_QUERIES_PER_LIST = 64, 16
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
