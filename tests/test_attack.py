@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from imap_rl.attack import attack
+from imap_rl.bonuses import BonusConfig
 from imap_rl.errors import ImapError
 from imap_rl.ppo import PPOConfig
 from imap_rl.trainer import AttackConfig
@@ -75,6 +76,7 @@ def test_run_dir_contents(tmp_path):
     ({"steps": 1000}, "less than one update"), ({"threat": "reward"}, "unknown threat"),
     ({"task": "pogo"}, "unknown task"), ({"victim": "zoo:PPO/ant"}, "expects 111-dim observations"),
     ({"sim_threads": 0}, "--sim-threads must be"),
+    ({"method": "pc", "bonus": BonusConfig(pc_lists="int8")}, "unknown --pc-lists 'int8'; choose from float32, float16"),
 ])
 def test_bad_config_writes_nothing(tmp_path, kw, msg):
     with pytest.raises(ImapError, match=msg):

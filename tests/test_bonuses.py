@@ -215,12 +215,12 @@ def test_streamed_pc_state_round_trip_waits_for_the_worker():
         pc.finish()
 
 
-@pytest.mark.parametrize("dim", [160, 81])  # 81: Ant's indexed dimensions
-def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch, dim):
+@pytest.mark.parametrize("dim, lists", [(160, "float16"), (81, "float32")])  # 81: Ant's indexed dimensions
+def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch, dim, lists):
     import imap_rl.bonuses.knn as knn
 
     rng = np.random.default_rng(10)
-    pc = PolicyCoverage(dim, k=5, capacity=6_000, exact_below=1_000, nprobe=8)
+    pc = PolicyCoverage(dim, k=5, capacity=6_000, exact_below=1_000, nprobe=8, lists=lists)
     pc(rng.normal(size=(6_000, dim)).astype(np.float32))
     q = rng.normal(size=(1500, dim)).astype(np.float32)
     nprobe, nlist = pc.index.index.nprobe, pc.index.index.nlist
@@ -266,16 +266,22 @@ def test_ivf_leaves_constant_dimensions_out_and_retrains_when_one_varies():
                                knn_distances(q, full.history.view(), 6), rtol=1e-4)
 
 
-def test_ivf_stores_float16_and_answers_with_exact_float32_distances():
+@pytest.mark.parametrize("lists, code_size", [("float16", 2 * 8), ("float32", 4 * 8)])
+def test_ivf_lists_answer_with_exact_float32_distances(lists, code_size):
     rng = np.random.default_rng(12)
-    pc = PolicyCoverage(8, k=5, capacity=6_000, exact_below=1_000)
+    pc = PolicyCoverage(8, k=5, capacity=6_000, exact_below=1_000, lists=lists)
     pc(rng.normal(size=(5_000, 8)).astype(np.float32))
     pc.wait()
     ivf = pc.index.index
-    assert pc.index.backend == "ivf" and ivf.code_size == 2 * 8  # float16 lists
+    assert pc.index.backend == "ivf" and ivf.code_size == code_size
     ivf.nprobe = ivf.nlist  # every list probed: the search is exhaustive
     batch = rng.normal(size=(1_000, 8)).astype(np.float32)
     got = pc(batch)
     ref = pc.history.ordered()
     want = brute_force_bonus(batch, ref, np.arange(len(ref) - 1000, len(ref)), 5)
     np.testing.assert_allclose(got, want, rtol=1e-5)  # float16 distances would be off by ~1e-3
+
+
+def test_unknown_list_storage_is_refused():
+    with pytest.raises(ValueError, match="float32, float16"):
+        PolicyCoverage(8, lists="int8")

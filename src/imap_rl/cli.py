@@ -171,6 +171,7 @@ def attack(
     lr: float = typer.Option(PPOConfig.lr, help="Adam learning rate."),
     eta: float = typer.Option(AttackConfig.eta, help="BR step size η."),
     pc_capacity: int = typer.Option(BonusConfig.pc_capacity, help="PC history cap (states)."),
+    pc_lists: str = typer.Option(BonusConfig.pc_lists, help="PC history index storage: float32 or float16 (half the memory; same bonuses; speed depends on the CPU)."),
     sc_recent: int = typer.Option(BonusConfig.sc_recent, help="SC recent-state FIFO size."),
     xi: float = typer.Option(BonusConfig.xi, help="Games: weight ξ of the victim's state in SC/PC."),
     white_box: bool = typer.Option(False, "--white-box", help="Reward = -victim reward (NOT black-box; for comparison)."),
@@ -192,7 +193,7 @@ def attack(
                            white_box=white_box, eval_episodes=eval_episodes, checkpoint_every=checkpoint_every,
                            snapshot_every=snapshot_every,
                            ppo=PPOConfig(minibatch=minibatch, epochs=epochs, lr=lr),
-                           bonus=BonusConfig(pc_capacity=pc_capacity, sc_recent=sc_recent, xi=xi))
+                           bonus=BonusConfig(pc_capacity=pc_capacity, pc_lists=pc_lists, sc_recent=sc_recent, xi=xi))
         cfg.validate()
     with _progress() as bar:
         state: dict[str, Any] = {}

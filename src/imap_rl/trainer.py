@@ -19,6 +19,7 @@ import torch
 
 from .adversary import Adversary
 from .bonuses import METHODS, BonusBatch, BonusConfig, IntrinsicBonus
+from .bonuses.knn import LISTS as PC_LISTS
 from .critics import Critics
 from .errors import ImapError
 from .evaluate import SIM_BACKENDS, make_threat
@@ -118,6 +119,8 @@ class AttackConfig:
             raise ImapError(f"--minibatch must be in [1, {self.steps_per_update}], got {self.ppo.minibatch}")
         if self.method == "pc" and self.bonus.pc_capacity < self.steps_per_update:
             raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
+        if self.bonus.pc_lists not in PC_LISTS:
+            raise ImapError(f"unknown --pc-lists '{self.bonus.pc_lists}'; choose from {', '.join(PC_LISTS)}")
         if not 0 <= self.bonus.xi <= 1:
             raise ImapError(f"--xi must be in [0, 1], got {self.bonus.xi}")
         if self.sim_backend not in SIM_BACKENDS:

@@ -34,6 +34,10 @@ class BonusConfig:
     pc_background: bool = True
     """PC: search each batch's states against the history in a background thread while they are
     collected, and update the index during the PPO update (same bonuses; faster)."""
+    pc_lists: str = "float32"
+    """PC: how the history's IVF index stores its points, float32 or float16 (half the memory; the
+    neighbours are re-scored in float32, so the bonuses are the same; which is faster depends on
+    the CPU: docs/performance.md)."""
 
 
 @dataclass
@@ -60,7 +64,7 @@ class IntrinsicBonus:
         self.coverage: list[tuple[float, str, StateCoverage | PolicyCoverage]] = []
         if method in ("sc", "pc"):
             make = (lambda d: StateCoverage(d, cfg.k, cfg.sc_recent)) if method == "sc" else \
-                (lambda d: PolicyCoverage(d, cfg.k, cfg.pc_capacity))
+                (lambda d: PolicyCoverage(d, cfg.k, cfg.pc_capacity, lists=cfg.pc_lists))
             if self.xi < 1:
                 self.coverage.append((1 - self.xi, "adversary", make(obs_dim)))
             if self.xi > 0:

@@ -60,10 +60,10 @@ class PolicyCoverage:
     """PC: entropy of the policy cover, i.e. of all past states (capped FIFO history)."""
 
     def __init__(self, dim: int, k: int = 10, capacity: int = 1_000_000, *, exact_below: int = EXACT_BELOW,
-                 nprobe: int = NPROBE, seed: int = 0):
+                 nprobe: int = NPROBE, seed: int = 0, lists: str = "float32"):
         self.k = k
         self.history = StateBuffer(capacity, dim)
-        self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed, k=k + 1)
+        self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed, k=k + 1, lists=lists)
         self._fed: list[np.ndarray] = []
         self._queued = 0  # fed points already handed to the worker
         self._jobs: list[Future] = []

@@ -113,8 +113,13 @@ EXACT_BELOW = 10_000
 #: reach ``TARGET_RECALL`` on a sample of the newest points (low dimensions need few).
 NPROBE = 32
 TARGET_RECALL, TARGET_RHO, CALIBRATION_QUERIES = 0.96, 0.99, 256
-#: Candidates per wanted neighbour that a search takes from the (float16) lists and scores exactly.
+#: Candidates per wanted neighbour that a search takes from the lists and scores exactly.
 RERANK = 2
+#: How the IVF lists store the points: float32 (``IndexIVFFlat``) or float16 (``QT_fp16`` scalar
+#: quantizer, half the memory). Which scans faster depends on the CPU: on session 5's host float16
+#: took Ant's search from 1.33 to 0.89 s; on session 6's (AMD EPYC, AVX2) faiss's float16 scan ran
+#: at ~2 ns per dimension and float32 was 2.7× faster (docs/performance.md). float32 is the default.
+LISTS = ("float32", "float16")
 #: Retrain early when a search scanned this many times the points of ``nprobe`` average lists.
 MAX_SCAN_RATIO = 4.0
 #: From this (indexed) dimension on, and when a list is probed by this many queries of a chunk
@@ -153,12 +158,13 @@ class GrowingIndex:
     subspace with exact re-ranking was measured and dropped: on YouShallNotPass states it
     lost recall for little speed, docs/performance.md.)
 
-    The lists store the points as float16 (``IndexIVFScalarQuantizer``, ``QT_fp16``): the
-    scan of the probed lists is bound by memory traffic, which this halves (Ant's history:
-    1.33 → 0.89 s for 8192 queries at 16 probes). Each search asks the lists for ``RERANK``
-    times the wanted neighbours and scores those candidates exactly (float32, all dimensions)
-    from the FIFO buffer the index mirrors, so the answers are the float32 IVF search's (on the
-    real Hopper and Ant histories all of its neighbours were recovered).
+    The lists store the points as float32 or, with ``lists="float16"``, as float16
+    (``IndexIVFScalarQuantizer``, ``QT_fp16``: half the memory; faster where the scan is bound
+    by memory traffic, slower where faiss's float16 decoding is, see ``LISTS``). Each search asks
+    the lists for ``RERANK`` times the wanted neighbours and scores those candidates exactly
+    (float32, all dimensions) from the FIFO buffer the index mirrors, so with float16 lists the
+    answers are the float32 IVF search's (on the real Hopper and Ant histories all of its
+    neighbours were recovered).
 
     Dimensions that hold one value in every indexed point (Ant's contact forces of bodies that
     never touch anything: 30 of its 111) are left out of the index at each training: they add
@@ -168,8 +174,13 @@ class GrowingIndex:
     reduced index: the sync that would insert them retrains it with those dimensions.
     """
 
-    def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0, k: int = 11):
+    def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0, k: int = 11,
+                 lists: str = "float32"):
+        if lists not in LISTS:
+            raise ValueError(f"unknown list storage {lists!r}; choose from {', '.join(LISTS)}")
         self.dim, self.exact_below, self.max_nprobe, self.seed, self.k = dim, exact_below, nprobe, seed, k
+        self.lists = lists
+        self._code_dtype = np.dtype(np.float16 if lists == "float16" else np.float32)
         self.nprobe = nprobe
         self.calibration_recall = self.calibration_rho = float("nan")
         self.scan_ratio = 1.0  # points scanned per query / (nprobe · mean list size), last search
@@ -257,8 +268,11 @@ class GrowingIndex:
         older = n - max(1, n // 8)
         sample = reduced[rng.choice(older, size=min(older, 32 * nlist), replace=False)]
         quantizer = faiss.IndexFlatL2(len(self.kept))
-        index = faiss.IndexIVFScalarQuantizer(quantizer, len(self.kept), nlist, faiss.ScalarQuantizer.QT_fp16,
-                                              faiss.METRIC_L2, False)
+        if self.lists == "float16":
+            index = faiss.IndexIVFScalarQuantizer(quantizer, len(self.kept), nlist, faiss.ScalarQuantizer.QT_fp16,
+                                                  faiss.METRIC_L2, False)
+        else:
+            index = faiss.IndexIVFFlat(quantizer, len(self.kept), nlist, faiss.METRIC_L2)
         index.cp.seed, index.cp.niter, index.cp.min_points_per_centroid = self.seed, 10, 16
         with faiss_threads():
             index.train(sample)
@@ -340,8 +354,8 @@ class GrowingIndex:
             if n == 0:
                 continue
             rows = torch.from_numpy(order[lo:hi] // nprobe)  # each query probes a list at most once
-            x = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_codes(lst), n * dim * 2)  # float16 codes
-                                 .view(np.float16).reshape(n, dim).astype(np.float32))
+            codes = faiss.rev_swig_ptr(invlists.get_codes(lst), n * dim * self._code_dtype.itemsize)
+            x = torch.from_numpy(codes.view(self._code_dtype).reshape(n, dim).astype(np.float32))
             x_ids = torch.from_numpy(faiss.rev_swig_ptr(invlists.get_ids(lst), n).view(np.int64))
             d2 = (q_sq[rows, None] + (x * x).sum(1)[None, :] - 2.0 * (q[rows] @ x.T)).clamp_min_(0.0)
             cand_d = torch.cat([best_d[rows], d2], 1)
