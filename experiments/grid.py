@@ -260,11 +260,12 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
              "in each update's collection, stochastic adversary), not the final 200-episode evaluation.", "",
              "| run | state | steps | last update | recent | per million steps | hours left at the recent median rate |",
              "|---|---|---|---|---|---|---|"]
+    committed = _committed_rows(grid)
     for name, args in GRIDS[grid]:
         run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
         src = run_dir if (run_dir / "metrics.csv").exists() else carry
         total = _steps_asked(args)
-        if (run_dir / "evaluation.json").exists() or name in _committed_rows(grid):
+        if (run_dir / "evaluation.json").exists() or name in committed:
             lines.append(f"| {name} | finished | {total:,} | | | | |")
             continue
         if not (src / "metrics.csv").exists():

@@ -125,8 +125,9 @@ MAX_SCAN_RATIO = 4.0
 #: From this (indexed) dimension on, and when a list is probed by this many queries of a chunk
 #: on average, background searches score each probed list against all its queries in one
 #: matrix product (Ant's 81 indexed dims, the games' 380) instead of faiss's per-query scan,
-#: which is memory-bound for long vectors. At 10^6 real states (docs/performance.md, session 6):
-#: Ant 81 dims 2.0 s grouped vs 5.4 s faiss per update; Hopper 11 dims 1.8 vs 0.94 s.
+#: which is memory-bound for long vectors. At 10^6 real states with float16 lists (docs/performance.md,
+#: session 6): Ant 81 dims 2.0 s grouped vs 5.4 s faiss per update; Hopper 11 dims 1.8 vs 0.94 s
+#: (with float32 lists, grouped from 64 dims: Ant 1.86 s; faiss's float32 scan at 81 dims not timed).
 GROUPED_FROM_DIM, GROUPED_QUERIES_PER_LIST = 64, 16
 
 
