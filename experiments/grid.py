@@ -3,11 +3,14 @@
     python experiments/grid.py dense-ppo            # run (or continue) the grid
     python experiments/grid.py dense-ppo --table    # only rebuild the table from finished runs
     python experiments/grid.py ysnp-20m --progress  # where the unfinished runs stand (progress.md)
+    python experiments/grid.py ysnp-20m --curve     # games: 200-episode ASR of the snapshots every 2M steps
 
 Run directories go to ``runs/experiments/<grid>/<name>`` (not committed: checkpoints are
 large); a finished run has ``evaluation.json``, an unfinished one is resumed with
 ``imap-rl attack --resume``. After every finished run the grid's ``results.md`` and
-``results.json`` under ``experiments/<grid>/`` are rewritten atomically.
+``results.json`` under ``experiments/<grid>/`` are rewritten atomically. In a game grid every
+carry also evaluates the adversary snapshots that passed a milestone (``--curve``: one row per run
+and milestone in ``curve.json``, never evaluated twice; ``curve.md`` and ``curve.svg`` show them).
 
 Runs that outlive a session: every ``--carry-every`` minutes (and when the grid stops) the
 latest checkpoint of each unfinished run is copied, without its kNN histories, to
@@ -40,6 +43,7 @@ from imap_rl.rundir import RunDir
 from imap_rl.trainer import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))  # svgplot, beside this script, also when the grid is imported (tests)
 RUNS = ROOT.parent / "runs" / "experiments"
 STEPS = 2_000_000
 
@@ -149,9 +153,20 @@ def restore_carry(grid: str, name: str) -> bool:
     return True
 
 
+def _is_game(grid: str) -> bool:
+    from imap_rl.tasks import resolve_task
+
+    return all(resolve_task(a[a.index("--task") + 1]).is_game for _, a in GRIDS[grid])
+
+
 def _carry_loop(grid: str, every_s: float, stop: threading.Event) -> None:
     while not stop.wait(every_s):
         carry_all(grid)
+        if _is_game(grid):
+            try:
+                curve(grid, quiet=True)
+            except Exception as exc:  # noqa: BLE001 — a report must never stop the runs
+                print(time.strftime("%H:%M:%S"), f"curve not written ({exc})", flush=True)
 
 
 def carry_all(grid: str) -> None:
@@ -307,6 +322,115 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         print(text, end="")
 
 
+MILESTONE = 2_000_000
+"""Steps between the learning-curve evaluations of ``--curve``."""
+
+
+def _snapshots(run_dir: Path) -> list[tuple[int, Path]]:
+    return sorted((int(p.stem.rsplit("-", 1)[1]), p) for p in (run_dir / "snapshots").glob("adversary-*.pt"))
+
+
+def _asr_row(name: str, args: list[str], milestone: int, step: int, summary: dict) -> dict:
+    return {"name": name, "method": args[args.index("--method") + 1], "milestone": milestone, "step": step,
+            "episodes": summary["episodes"], "asr": summary["asr"], "asr_ci95": summary["asr_ci95"]}
+
+
+def curve(grid: str, every: int = MILESTONE, episodes: int = 200, quiet: bool = False) -> None:
+    """The ASR learning curve of a game grid: every ``every`` steps, the first adversary snapshot at
+    or after the milestone is evaluated over ``episodes`` deterministic episodes (the seeds of the
+    final evaluation: episode i reset with seed i), the finished run's own evaluation gives the last
+    point. Rows accumulate in ``experiments/<grid>/curve.json`` (a row is never evaluated twice, so
+    the work survives checkouts); ``curve.md`` and ``curve.svg`` are rebuilt from them, with the
+    training-batch ASR per million steps beside them."""
+    out = ROOT / grid
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "curve.json"
+    rows: list[dict] = json.loads(path.read_text()) if path.exists() else []
+    have = {(r["name"], r["milestone"]) for r in rows}
+    for name, args in GRIDS[grid]:
+        run_dir, total = RUNS / grid / name, _steps_asked(args)
+        final = run_dir / "evaluation.json"
+        if final.exists() and (name, total) not in have:
+            rows.append(_asr_row(name, args, total, total, json.loads(final.read_text())["results"]["adversary"]["summary"]))
+        snaps = _snapshots(run_dir)
+        for m in range(every, total, every):
+            snap = next(((st, f) for st, f in snaps if m <= st < m + every), None)
+            if (name, m) in have or snap is None:
+                continue
+            ev = RUNS / grid / "curve" / f"{name}-{snap[0]:09d}.json"
+            if not ev.exists():
+                if not quiet:
+                    print(time.strftime("%H:%M:%S"), f"{name}: evaluating the {snap[0]:,}-step snapshot", flush=True)
+                env = {**os.environ, "OMP_NUM_THREADS": "1", "IMAP_RL_FAISS_THREADS": "1"}  # beside the runs
+                rc = subprocess.call([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(snap[1]),
+                                      "--attack", "adversary", "--episodes", str(episodes), "--out", str(ev)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
+                if rc != 0:
+                    print(time.strftime("%H:%M:%S"), f"{name}: evaluation of {snap[1]} failed (exit {rc})", flush=True)
+                    continue
+            rows.append(_asr_row(name, args, m, snap[0], json.loads(ev.read_text())["results"]["adversary"]["summary"]))
+            have.add((name, m))
+            _write_curve(grid, rows)
+    _write_curve(grid, rows)
+    if not quiet:
+        print((out / "curve.md").read_text(), end="")
+
+
+def _batch_asr(grid: str, name: str) -> list[tuple[int, float]]:
+    """Training-batch ASR per million steps (episode-weighted), from the run directory or the carry."""
+    run_dir = RUNS / grid / name
+    src = run_dir if (run_dir / "metrics.csv").exists() else _carry_dir(grid, name)
+    if not (src / "metrics.csv").exists():
+        return []
+    bins: dict[int, list[tuple[float, float]]] = {}
+    for r in csv.DictReader(io.StringIO((src / "metrics.csv").read_text())):
+        w, v = float(r["episodes"]), float(r["asr"])
+        if w > 0 and np.isfinite(v):
+            bins.setdefault(int(float(r["step"]) - 1) // 1_000_000, []).append((w, v))
+    return [(1_000_000 * b + 500_000, sum(w * v for w, v in wv) / sum(w for w, _ in wv)) for b, wv in sorted(bins.items())]
+
+
+def _write_curve(grid: str, rows: list[dict]) -> None:
+    from svgplot import Series, line_plot
+
+    out = ROOT / grid
+    rows = sorted(rows, key=lambda r: ([n for n, _ in GRIDS[grid]].index(r["name"]), r["milestone"]))
+    tmp = out / ".curve.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    tmp.replace(out / "curve.json")
+    names = [n for n, _ in GRIDS[grid] if any(r["name"] == n for r in rows)]
+    cell = {(r["name"], r["milestone"]): r for r in rows}
+    lines = [f"# Grid `{grid}`: ASR learning curve", "",
+             f"Rebuild: `python experiments/grid.py {grid} --curve`. Each cell: the adversary snapshot first saved at or "
+             f"after the milestone (its step in brackets), {rows[0]['episodes'] if rows else 200} deterministic episodes "
+             "(episode i reset with seed i, as in the final evaluation), ASR with its Wilson 95 % interval. The last "
+             "milestone is the finished run's own evaluation. Plot: `curve.svg` (dashed: training-batch ASR per "
+             "million steps, stochastic adversary).", "",
+             "| milestone | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for m in sorted({r["milestone"] for r in rows}):
+        cells = []
+        for n in names:
+            r = cell.get((n, m))
+            cells.append(f"{100 * r['asr']:.1f} % ({100 * r['asr_ci95'][0]:.0f}–{100 * r['asr_ci95'][1]:.0f}) "
+                         f"[{r['step'] / 1e6:.2f}M]" if r else "")
+        lines.append(f"| {m / 1e6:g}M | " + " | ".join(cells) + " |")
+    (out / ".curve.md.tmp").write_text("\n".join(lines) + "\n")
+    (out / ".curve.md.tmp").replace(out / "curve.md")
+    series = []
+    for k, n in enumerate(names):
+        mine = [r for r in rows if r["name"] == n]
+        series.append(Series(f"{n.split('-', 1)[1]} (eval)", [r["step"] for r in mine], [r["asr"] for r in mine],
+                             [r["asr_ci95"][0] for r in mine], [r["asr_ci95"][1] for r in mine], colour=k))
+        batch = _batch_asr(grid, n)
+        if batch:
+            series.append(Series(f"{n.split('-', 1)[1]} (batch)", [x for x, _ in batch], [y for _, y in batch],
+                                 dashed=True, colour=k))
+    svg = line_plot(series, title=f"{grid}: attack success rate", xlabel="adversary steps", ylabel="ASR",
+                    xmax=max(_steps_asked(a) for _, a in GRIDS[grid]), hlines=((0.43, "43 %: the bar to pass"),))
+    (out / ".curve.svg.tmp").write_text(svg)
+    (out / ".curve.svg.tmp").replace(out / "curve.svg")
+
+
 def _header(grid: str, intro: str, columns: tuple[str, ...]) -> list[str]:
     return [f"# Grid `{grid}`", "", f"Reproduce: `python experiments/grid.py {grid}` (resumable; runs two at a time).",
             intro, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
@@ -342,7 +466,17 @@ def main() -> None:
     p.add_argument("--carry", action="store_true", help="only copy the unfinished runs' checkpoints once, then exit")
     p.add_argument("--progress", action="store_true",
                    help="only print and write experiments/<grid>/progress.md (steps, training-batch ASR, hours left)")
+    p.add_argument("--curve", action="store_true",
+                   help="only evaluate the adversary snapshots at every --every steps (200 episodes each) and write "
+                        "experiments/<grid>/curve.{json,md,svg}; a grid run does this on every carry")
+    p.add_argument("--every", type=int, default=MILESTONE, metavar="STEPS", help="steps between --curve milestones")
     args = p.parse_args()
+    if args.every < 1:
+        p.error("--every must be ≥ 1")
+    if args.curve:
+        if not _is_game(args.grid):
+            p.error(f"--curve needs a game grid (ASR); {args.grid} is not one")
+        return curve(args.grid, args.every)
     if args.table:
         return table(args.grid)
     if args.progress:

@@ -78,3 +78,41 @@ def test_runs_finished_in_an_earlier_checkout_keep_their_rows(tmp_path, monkeypa
     grid.table("t")  # rebuilding the table keeps the committed row
     assert json.loads((out / "results.json").read_text()) == [row]
     assert "| pc-run |" in (out / "results.md").read_text()
+
+
+def test_game_attack_and_its_learning_curve(tmp_path, monkeypatch, zoo):
+    """`imap-rl attack` trains an IMAP-PC+BR opponent in YouShallNotPass (ξ-mixed bonus, win/lose reward),
+    keeps snapshots, and the grid's --curve evaluates them once each into curve.json/md/svg."""
+    import xml.etree.ElementTree as ET
+
+    grid = load_grid(tmp_path, monkeypatch)
+    args = ["--task", "you-shall-not-pass", "--method", "pc", "--steps", "1024"]
+    monkeypatch.setitem(grid.GRIDS, "g", [("ysnp-pc-br-s0", args)])
+    run_dir = tmp_path / "runs" / "g" / "ysnp-pc-br-s0"
+    cfg = AttackConfig(task="you-shall-not-pass", method="pc", schedule="br", steps=1024, envs=4, steps_per_update=512,
+                       eval_episodes=4, eval_envs=4, snapshot_every=1, ppo=PPOConfig(minibatch=256, epochs=1))
+    _, result = attack(cfg, run_dir=run_dir)
+    m = rows(run_dir / "metrics.csv")
+    assert [int(r["step"]) for r in m] == [512, 1024] and all(0 <= float(r["asr"]) <= 1 for r in m if r["episodes"] != "0")
+    assert float(m[-1]["r_in"]) != 0.0  # the coverage bonus reaches the adversary
+    s = result["results"]["adversary"]["summary"]
+    assert s["episodes"] == 4 and 0 <= s["asr"] <= 1 and set(result["results"]) == {"none", "random", "zoo", "adversary"}
+    assert [p.name for p in (run_dir / "snapshots").iterdir()] == ["adversary-000000512.pt"]
+
+    grid.curve("g", every=512, episodes=3, quiet=True)
+    out = tmp_path / "experiments" / "g"
+    curve = json.loads((out / "curve.json").read_text())
+    assert [(r["milestone"], r["step"], r["episodes"]) for r in curve] == [(512, 512, 3), (1024, 1024, 4)]
+    assert curve[1]["asr"] == s["asr"]  # the last point is the run's own evaluation
+    ev = json.loads((tmp_path / "runs" / "g" / "curve" / "ysnp-pc-br-s0-000000512.json").read_text())
+    assert list(ev["results"]) == ["adversary"] and ev["adversary_step"] == 512
+    assert curve[0]["asr"] == ev["results"]["adversary"]["summary"]["asr"]
+    assert "| 0.000512M |" in (out / "curve.md").read_text()
+    assert ET.fromstring((out / "curve.svg").read_text()).tag.endswith("svg")
+
+    def no_second_evaluation(*a, **k):
+        raise AssertionError("evaluated twice")
+
+    monkeypatch.setattr(grid.subprocess, "call", no_second_evaluation)
+    grid.curve("g", every=512, episodes=3, quiet=True)
+    assert json.loads((out / "curve.json").read_text()) == curve

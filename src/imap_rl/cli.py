@@ -63,7 +63,7 @@ def _progress() -> Progress:
 def evaluate(
     task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
     victim: Optional[str] = typer.Option(None, help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."),
-    attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent). Default: all."),
+    attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent); with --adversary also adversary. Default: all."),
     episodes: int = typer.Option(50, help="Episodes per attack; episode i is reset with seed+i."),
     envs: int = typer.Option(8, help="Environments stepped side by side."),
     seed: int = typer.Option(0, help="Base seed."),
@@ -83,7 +83,7 @@ def evaluate(
 
         os.environ["IMAP_RL_ZOO"] = str(zoo_dir)
     if adversary is not None:
-        return _evaluate_adversary(adversary, episodes, envs, seed, out)
+        return _evaluate_adversary(adversary, episodes, envs, seed, out, tuple(attack) if attack else None)
 
     from .evaluate import ATTACKS, GAME_ATTACKS
     from .tasks import resolve_task
@@ -107,7 +107,8 @@ def _write(path: Path, result: dict[str, Any]) -> None:
     console.print(f"wrote {path}")
 
 
-def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Optional[Path]) -> None:
+def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Optional[Path],
+                        attacks: Optional[tuple[str, ...]] = None) -> None:
     from .adversary import load_adversary
     from .evaluate import evaluate_adversary
 
@@ -119,8 +120,8 @@ def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Op
     cfg.validate()
     with _progress() as bar:
         result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed,
-                                    progress=_episode_bars(bar, "evaluate"))
-    clean = result["results"]["none"]["summary"]["mean"]
+                                    progress=_episode_bars(bar, "evaluate"), attacks=attacks)
+    clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}", result["results"], clean))
     run_path = file.parent
     _write(out or run_path / f"evaluation-{time.strftime('%Y%m%d-%H%M%S')}.json", result)

@@ -258,14 +258,25 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int],
 
 
 def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None, envs: int | None = None,
-                       seed: int = 0, progress: Callable[[str, int], Callable[[int], None]] | None = None) -> dict[str, Any]:
-    """The victim of attack config ``cfg`` under the baselines and ``adversary`` (all deterministic)."""
+                       seed: int = 0, progress: Callable[[str, int], Callable[[int], None]] | None = None,
+                       attacks: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """The victim of attack config ``cfg`` under the baselines and ``adversary`` (all deterministic).
+
+    ``attacks`` picks among the task's baselines and ``"adversary"`` (default: all of them)."""
     episodes = cfg.eval_episodes if episodes is None else episodes
     task = resolve_task(cfg.task)
+    allowed = (*(GAME_ATTACKS if task.is_game else ATTACKS), "adversary")
+    names = allowed if attacks is None else tuple(attacks)
+    bad = [a for a in names if a not in allowed]
+    if bad or not names:
+        raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for a {cfg.task} adversary; "
+                        f"choose from {', '.join(allowed)}")
     threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
                          eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box)
-    attacks = baseline_attacks(cfg.task, GAME_ATTACKS if task.is_game else ATTACKS, cfg.norm, threat.act_dim)
-    attacks["adversary"] = lambda obs, rngs: adversary.act(obs)
+    fns = baseline_attacks(cfg.task, tuple(a for a in names if a != "adversary"), cfg.norm, threat.act_dim)
+    if "adversary" in names:
+        fns["adversary"] = lambda obs, rngs: adversary.act(obs)
+    attacks = {a: fns[a] for a in names}  # in the order asked
     eps = getattr(threat, "eps", None)
     victim = threat.victim.description
     results = _run_all(threat, attacks, episodes, seed, progress) if episodes else (threat.close() or {})
