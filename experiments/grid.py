@@ -337,9 +337,10 @@ def _asr_row(name: str, args: list[str], milestone: int, step: int, summary: dic
 
 def curve(grid: str, every: int = MILESTONE, episodes: int = 200, quiet: bool = False) -> None:
     """The ASR learning curve of a game grid: every ``every`` steps, the first adversary snapshot at
-    or after the milestone is evaluated over ``episodes`` deterministic episodes (the seeds of the
-    final evaluation: episode i reset with seed i), the finished run's own evaluation gives the last
-    point. Rows accumulate in ``experiments/<grid>/curve.json`` (a row is never evaluated twice, so
+    or after the milestone is evaluated over ``episodes`` deterministic episodes (the seeds and
+    batch of the final evaluation: episode i reset with seed i), the finished run's own evaluation
+    gives the last point. With the const and BR schedules nothing in training depends on the total
+    budget, so a snapshot's row is what a run with that budget would have reported. Rows accumulate in ``experiments/<grid>/curve.json`` (a row is never evaluated twice, so
     the work survives checkouts); ``curve.md`` and ``curve.svg`` are rebuilt from them, with the
     training-batch ASR per million steps beside them."""
     out = ROOT / grid
@@ -362,8 +363,11 @@ def curve(grid: str, every: int = MILESTONE, episodes: int = 200, quiet: bool = 
                 if not quiet:
                     print(time.strftime("%H:%M:%S"), f"{name}: evaluating the {snap[0]:,}-step snapshot", flush=True)
                 env = {**os.environ, "OMP_NUM_THREADS": "1", "IMAP_RL_FAISS_THREADS": "1"}  # beside the runs
+                # the final evaluation's batch of environments too: batched forward passes can round differently
+                n_envs = json.loads((run_dir / "config.json").read_text())["config"]["eval_envs"]
                 rc = subprocess.call([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(snap[1]),
-                                      "--attack", "adversary", "--episodes", str(episodes), "--out", str(ev)],
+                                      "--attack", "adversary", "--episodes", str(episodes), "--envs", str(n_envs),
+                                      "--out", str(ev)],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
                 if rc != 0:
                     print(time.strftime("%H:%M:%S"), f"{name}: evaluation of {snap[1]} failed (exit {rc})", flush=True)
