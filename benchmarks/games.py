@@ -1,48 +1,68 @@
 """Simulation throughput of the two-player games (issue 5), side by side in one run.
 
-For each game, with both zoo policies acting (victim and zoo opponent, batch of 1) and
-with zero actions: env steps/s of the whole game loop (policies, observations, win rules,
-resets) and the raw MuJoCo rate of the same states (the time spent in 5 × ``mj_step`` +
-``mj_rnePostConstraint`` per env step, measured inside the same run, so both see the same
-contacts).
+For each game, three loops, each timed together with the raw MuJoCo rate of the states it
+visits (the time spent in 5 × ``mj_step`` + ``mj_rnePostConstraint`` per env step, measured
+inside the same loop, so both see the same contacts):
 
-    python benchmarks/games.py [--steps 3000]
+  * ``both zoo policies``: one game, the victim and the zoo opponent acting (batch of 1) —
+    the game loop of a person watching the zoo play;
+  * ``zero actions``: one game, no policies — the game's own cost (observations, win rules,
+    resets) over the physics;
+  * ``opponent threat × N``: what attack training collects — the opponent threat with
+    ``--envs`` games side by side, the zoo victim acting on all of them in one batch, uniform
+    random adversary actions.
+
+    python benchmarks/games.py [--steps 3000] [--envs 64] [--json FILE]
+
+Printed per row: game steps/s, raw physics steps/s in the same states, and their ratio.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 import imap_rl  # noqa: F401, I001 — first: its thread settings apply before numpy loads, as for `imap-rl`
 import mujoco
 import numpy as np
+from throughput import cpu_model
 
+from imap_rl.evaluate import make_threat
 from imap_rl.games import GAMES, make_game
 from imap_rl.games.physics import FRAME_SKIP
 from imap_rl.tasks import resolve_task
 from imap_rl.victims import load_victim
 
 
-def play(game, steps: int, policies: dict | None) -> tuple[float, float]:
-    """(game steps/s, raw physics steps/s in the same states)."""
-    m, d = game.scene.model, game.scene.data
-    physics = 0.0
+class PhysicsClock:
+    """Replaces a game scene's step with the same MuJoCo calls, timed."""
 
-    def timed_step(ctrl: np.ndarray) -> None:
-        nonlocal physics
-        t = time.perf_counter()
-        d.ctrl[:] = ctrl
-        for _ in range(FRAME_SKIP):
-            mujoco.mj_step(m, d)
-        mujoco.mj_rnePostConstraint(m, d)
-        physics += time.perf_counter() - t
+    def __init__(self) -> None:
+        self.seconds = 0.0
 
-    game.scene.step = timed_step
+    def attach(self, scene) -> None:  # noqa: ANN001 — a games.physics.Scene
+        m, d = scene.model, scene.data
+
+        def timed_step(ctrl: np.ndarray) -> None:
+            t = time.perf_counter()
+            d.ctrl[:] = ctrl
+            for _ in range(FRAME_SKIP):
+                mujoco.mj_step(m, d)
+            mujoco.mj_rnePostConstraint(m, d)
+            self.seconds += time.perf_counter() - t
+
+        scene.step = timed_step
+
+
+def play(name: str, steps: int, policies: dict | None) -> tuple[float, float]:
+    """One game: (game steps/s, raw physics steps/s in the same states)."""
+    game, clock = make_game(name), PhysicsClock()
+    clock.attach(game.scene)
     obs, _ = game.reset(seed=0)
-    zero = {a: np.zeros(17) for a in game.possible_agents}
-    if policies:
-        for p in policies.values():
-            p.reset(np.ones(1, bool))
+    zero = {a: np.zeros(game.act_dim) for a in game.possible_agents}
+    for p in (policies or {}).values():
+        p.reset(np.ones(1, bool))
     t0 = time.perf_counter()
     for t in range(steps):
         acts = {a: p.act(p.normalize(obs[a][None]))[0] for a, p in policies.items()} if policies else zero
@@ -51,21 +71,51 @@ def play(game, steps: int, policies: dict | None) -> tuple[float, float]:
             obs, _ = game.reset(seed=t)
             for p in (policies or {}).values():
                 p.reset(np.ones(1, bool))
-    return steps / (time.perf_counter() - t0), steps / physics
+    return steps / (time.perf_counter() - t0), steps / clock.seconds
+
+
+def collect(name: str, steps: int, n_envs: int) -> tuple[float, float]:
+    """The opponent threat with ``n_envs`` games (zoo victim batched, random adversary):
+    (env steps/s, raw physics steps/s in the same states)."""
+    threat, clock = make_threat(name, None, n_envs), PhysicsClock()
+    for g in threat.games:
+        clock.attach(g.scene)
+    rng = np.random.default_rng(0)
+    threat.reset(0)
+    t_steps = max(steps // n_envs, 1)
+    t0 = time.perf_counter()
+    for _ in range(t_steps):
+        threat.step(rng.uniform(-1.0, 1.0, (n_envs, threat.act_dim)))
+    dt = time.perf_counter() - t0
+    threat.close()
+    return t_steps * n_envs / dt, t_steps * n_envs / clock.seconds
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--steps", type=int, default=3000, help="env steps per row")
+    p.add_argument("--envs", type=int, default=64, help="games side by side in the opponent-threat row")
+    p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
+    if args.steps < 1 or args.envs < 1:
+        p.error("--steps and --envs must be ≥ 1")
+    print(f"cpu: {cpu_model()}")
+    rows = []
     for name, spec in GAMES.items():
-        game = make_game(name)
         task = resolve_task(name)
-        policies = {spec.victim_role: load_victim(spec.victim, task), spec.adversary_role: load_victim(spec.zoo_opponent, task)}
-        for label, pols in (("both zoo policies", policies), ("zero actions", None)):
-            g, r = play(game, args.steps, pols)
-            print(f"{name:20s} {label:18s} game {g:7.0f} steps/s | raw mj_step, same states {r:7.0f} steps/s | "
-                  f"game / raw {g / r:.2f}")
+        policies = {spec.victim_role: load_victim(spec.victim, task),
+                    spec.adversary_role: load_victim(spec.zoo_opponent, task)}
+        for label, run in (("both zoo policies", lambda: play(name, args.steps, policies)),
+                           ("zero actions", lambda: play(name, args.steps, None)),
+                           (f"opponent threat × {args.envs}", lambda: collect(name, args.steps, args.envs))):
+            g, r = run()
+            rows.append({"game": name, "loop": label, "steps_per_s": g, "raw_physics_steps_per_s": r, "ratio": g / r})
+            print(f"{name:20s} {label:22s} game {g:7.0f} steps/s | raw mj_step, same states {r:7.0f} steps/s | "
+                  f"game / raw {g / r:.2f}", flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"cpu": cpu_model(), "steps": args.steps, "envs": args.envs, "rows": rows},
+                                        indent=2) + "\n")
 
 
 if __name__ == "__main__":
