@@ -8,11 +8,13 @@ inside the same loop, so both see the same contacts):
     the game loop of a person watching the zoo play;
   * ``zero actions``: one game, no policies — the game's own cost (observations, win rules,
     resets) over the physics;
-  * ``opponent threat × N``: what attack training collects — the opponent threat with
-    ``--envs`` games side by side, the zoo victim acting on all of them in one batch, uniform
-    random adversary actions.
+  * ``opponent threat × N, k threads``: what attack training collects — the opponent threat
+    with ``--envs`` games side by side, the zoo victim acting on all of them in one batch,
+    uniform random adversary actions, the games' physics stepped by k threads (``--threads``;
+    ``imap-rl attack --sim-threads``). With k > 1 the raw rate is the physics' summed thread
+    time, so game / raw above 1 is the threads' speed-up over one thread's physics.
 
-    python benchmarks/games.py [--steps 3000] [--envs 64] [--json FILE]
+    python benchmarks/games.py [--steps 3000] [--envs 64] [--threads 1 2] [--json FILE]
 
 Printed per row: game steps/s, raw physics steps/s in the same states, and their ratio.
 """
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -40,6 +43,7 @@ class PhysicsClock:
 
     def __init__(self) -> None:
         self.seconds = 0.0
+        self._lock = threading.Lock()  # simulation threads add to it concurrently
 
     def attach(self, scene) -> None:  # noqa: ANN001 — a games.physics.Scene
         m, d = scene.model, scene.data
@@ -50,7 +54,9 @@ class PhysicsClock:
             for _ in range(FRAME_SKIP):
                 mujoco.mj_step(m, d)
             mujoco.mj_rnePostConstraint(m, d)
-            self.seconds += time.perf_counter() - t
+            dt = time.perf_counter() - t
+            with self._lock:
+                self.seconds += dt
 
         scene.step = timed_step
 
@@ -74,10 +80,10 @@ def play(name: str, steps: int, policies: dict | None) -> tuple[float, float]:
     return steps / (time.perf_counter() - t0), steps / clock.seconds
 
 
-def collect(name: str, steps: int, n_envs: int) -> tuple[float, float]:
-    """The opponent threat with ``n_envs`` games (zoo victim batched, random adversary):
-    (env steps/s, raw physics steps/s in the same states)."""
-    threat, clock = make_threat(name, None, n_envs), PhysicsClock()
+def collect(name: str, steps: int, n_envs: int, threads: int = 1) -> tuple[float, float]:
+    """The opponent threat with ``n_envs`` games (zoo victim batched, random adversary, physics in
+    ``threads`` threads): (env steps/s, raw physics steps/s in the same states, summed over threads)."""
+    threat, clock = make_threat(name, None, n_envs, sim_threads=threads), PhysicsClock()
     for g in threat.games:
         clock.attach(g.scene)
     rng = np.random.default_rng(0)
@@ -95,26 +101,30 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=3000, help="env steps per row")
     p.add_argument("--envs", type=int, default=64, help="games side by side in the opponent-threat row")
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="simulation threads of the opponent-threat rows")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
-    if args.steps < 1 or args.envs < 1:
-        p.error("--steps and --envs must be ≥ 1")
+    if args.steps < 1 or args.envs < 1 or min(args.threads) < 1:
+        p.error("--steps, --envs and --threads must be ≥ 1")
     print(f"cpu: {cpu_model()}")
     rows = []
     for name, spec in GAMES.items():
         task = resolve_task(name)
         policies = {spec.victim_role: load_victim(spec.victim, task),
                     spec.adversary_role: load_victim(spec.zoo_opponent, task)}
-        for label, run in (("both zoo policies", lambda: play(name, args.steps, policies)),
-                           ("zero actions", lambda: play(name, args.steps, None)),
-                           (f"opponent threat × {args.envs}", lambda: collect(name, args.steps, args.envs))):
+        loops = [("both zoo policies", lambda: play(name, args.steps, policies)),
+                 ("zero actions", lambda: play(name, args.steps, None))]
+        loops += [(f"opponent threat × {args.envs}, {k} thr", lambda k=k: collect(name, args.steps, args.envs, k))
+                  for k in args.threads]
+        for label, run in loops:
             g, r = run()
             rows.append({"game": name, "loop": label, "steps_per_s": g, "raw_physics_steps_per_s": r, "ratio": g / r})
-            print(f"{name:20s} {label:22s} game {g:7.0f} steps/s | raw mj_step, same states {r:7.0f} steps/s | "
+            print(f"{name:20s} {label:28s} game {g:7.0f} steps/s | raw mj_step, same states {r:7.0f} steps/s | "
                   f"game / raw {g / r:.2f}", flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"cpu": cpu_model(), "steps": args.steps, "envs": args.envs, "rows": rows},
+        args.json.write_text(json.dumps({"cpu": cpu_model(), "steps": args.steps, "envs": args.envs,
+                                         "threads": args.threads, "rows": rows},
                                         indent=2) + "\n")
 
 

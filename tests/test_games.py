@@ -116,6 +116,31 @@ def test_opponent_threat_rewards_and_records(zoo):
     assert all(e.adversary_return == (1.0 if e.adversary_won else -1.0 if e.success else 0.0) for e in episodes)
 
 
+@pytest.mark.parametrize("name, steps", [("you-shall-not-pass", 160), ("kick-and-defend", 400)])
+def test_games_simulated_in_threads_give_the_same_episodes(zoo, name, steps):
+    """sim_threads > 1 steps the games' physics in threads (chunks from one queue); every slot's
+    trajectory, reward and episode record is the same as with one thread, resets included."""
+    n, act_dim = 9, 17
+    runs = []
+    for threads in (1, 3):
+        threat = make_threat(name, None, n, sim_threads=threads)
+        assert threat.sim_threads == threads and (threat._pool is None) == (threads == 1)
+        rng = np.random.default_rng(5)
+        obs, eps, rewards = [threat.reset(seed=0)], [], []
+        for _ in range(steps):
+            out = threat.step(rng.uniform(-1, 1, (n, act_dim)).astype(np.float32))
+            obs.append(out.next_obs)
+            rewards.append(out.reward)
+            eps += [(e.victim_return, e.length, e.adversary_won) for e in out.episodes]
+        threat.close()
+        runs.append((np.array(obs), np.array(rewards), eps))
+    (o1, r1, e1), (o3, r3, e3) = runs
+    assert e1, "no episode ended: the comparison must cover resets"
+    np.testing.assert_array_equal(o1, o3)
+    np.testing.assert_array_equal(r1, r3)
+    assert e1 == e3
+
+
 def test_bad_game_inputs(zoo, tmp_path, monkeypatch):
     with pytest.raises(ImapError, match="expects 384-dim observations, but task you-shall-not-pass gives 380"):
         load_victim("zoo:multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl", resolve_task("you-shall-not-pass"))

@@ -162,7 +162,7 @@ def attack(
     threat: str = typer.Option(AttackConfig.threat, help="observation (perturb the victim's input) or action."),
     envs: int = typer.Option(AttackConfig.envs, help="Parallel environments."),
     workers: int = typer.Option(AttackConfig.workers, help="Processes stepping environments and victim (2 uses both cores)."),
-    sim_threads: int = typer.Option(AttackConfig.sim_threads, help="Threads running MuJoCo inside each process (single-agent tasks; same results)."),
+    sim_threads: int = typer.Option(AttackConfig.sim_threads, help="Threads running MuJoCo inside each process (single-agent tasks and games; same results)."),
     sim_backend: str = typer.Option(AttackConfig.sim_backend, help="Single-agent simulation: direct (vectorised stepping of the same MuJoCo models; identical results, faster) or gymnasium (env.step)."),
     critic_process: bool = typer.Option(AttackConfig.critic_process, "--critic-process/--no-critic-process",
                                         help="Fit the two critics in a second process beside the policy's PPO epochs (same results)."),

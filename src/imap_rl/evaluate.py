@@ -193,7 +193,8 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
                 deterministic: bool = True, seed: int = 0, render_mode: str | None = None,
                 sim_threads: int = 1, sim_backend: str = "direct") -> SlotThreat:
     """The threat environment of a task: observation/action perturbation, or the opponent in a game
-    (``sim_backend``: one of :data:`SIM_BACKENDS`, single-agent tasks)."""
+    (``sim_threads``: MuJoCo threads, all tasks; ``sim_backend``: one of :data:`SIM_BACKENDS`,
+    single-agent tasks)."""
     from .threats import SingleAgentThreat
     from .victims import load_victim
 
@@ -204,7 +205,7 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
         from .threats.opponent import OpponentThreat
 
         return OpponentThreat(task.game, victim, n_envs, victim_deterministic=deterministic, victim_rng=rng,
-                              render_mode=render_mode)
+                              render_mode=render_mode, sim_threads=sim_threads)
     return SingleAgentThreat(task, victim, n_envs, kind=threat, eps=eps, norm=norm, white_box=white_box,  # type: ignore[arg-type]
                              victim_deterministic=deterministic, victim_rng=rng, render_mode=render_mode,
                              sim_threads=sim_threads, direct=sim_backend == "direct")

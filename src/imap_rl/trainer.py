@@ -83,8 +83,9 @@ class AttackConfig:
     workers: int = 1
     """Processes that step the environments and the victim during training (2 uses both cores)."""
     sim_threads: int = 2
-    """Threads running MuJoCo's steps inside each process (single-agent tasks; results unchanged;
-    on this 2-core machine 2 threads gave −1 … +17 % steps/s, docs/performance.md)."""
+    """Threads running MuJoCo's steps inside each process (single-agent tasks and games; results
+    unchanged; on this 2-core machine 2 threads gave −1 … +17 % steps/s on Hopper/Ant and 1.8× on
+    the games' collection, docs/performance.md and docs/results.md)."""
     sim_backend: str = "direct"
     """Simulation of the single-agent tasks: direct (our vectorised stepping of the same MuJoCo
     models, identical dynamics and results, faster) or gymnasium (each environment's env.step)."""

@@ -75,8 +75,18 @@ class Game(ParallelEnv):
         return self._observations(), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
+        self.simulate(actions)
+        return self.conclude()
+
+    # step = simulate (the physics: MuJoCo releases the GIL, so games can simulate in threads)
+    #      + conclude (clock, rules, observations: in the calling thread)
+    def simulate(self, actions: dict[str, np.ndarray]) -> None:
+        """The physics of one step: both agents' controls, ``FRAME_SKIP`` MuJoCo steps."""
         ctrl = np.concatenate([np.asarray(actions[a], np.float64).reshape(self.act_dim) for a in self.possible_agents])
         self.scene.step(ctrl)
+
+    def conclude(self) -> tuple[dict, dict, dict, dict, dict]:
+        """The rest of a step after :meth:`simulate`: the PettingZoo step's return values."""
         self._t += 1
         # The step limit is a rule of these games (it decides the winner), so reaching it is a
         # termination, not a truncation: there is nothing to bootstrap beyond the final whistle.
