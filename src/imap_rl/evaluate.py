@@ -273,7 +273,8 @@ def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None,
         raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for a {cfg.task} adversary; "
                         f"choose from {', '.join(allowed)}")
     threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
-                         eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box)
+                         eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box,
+                         sim_threads=cfg.sim_threads)  # the same episodes with any number of threads
     fns = baseline_attacks(cfg.task, tuple(a for a in names if a != "adversary"), cfg.norm, threat.act_dim)
     if "adversary" in names:
         fns["adversary"] = lambda obs, rngs: adversary.act(obs)
