@@ -156,6 +156,33 @@ def test_bad_game_inputs(zoo, tmp_path, monkeypatch):
         evaluate(EvaluateConfig(task="you-shall-not-pass", episodes=1))
 
 
+@pytest.mark.parametrize("given, flag", [({"threat": "action"}, "--threat"), ({"eps": 0.1}, "--eps"),
+                                         ({"norm": "l2"}, "--norm"), ({"white_box": True}, "--white-box"),
+                                         ({"sim_backend": "gymnasium"}, "--sim-backend")])
+def test_single_agent_options_are_refused_on_games(given, flag):
+    from imap_rl.trainer import AttackConfig
+
+    AttackConfig(task="kick-and-defend", method="ap-marl").validate()  # the defaults pass
+    with pytest.raises(ImapError, match=f"^{flag} does not apply to kick-and-defend"):
+        AttackConfig(task="kick-and-defend", **given).validate()
+
+
+def test_game_method_and_option_errors_on_the_command_line(zoo, tmp_path):
+    import subprocess
+    import sys
+
+    for args, msg in ((["--method", "sa-rl"], "unknown method 'sa-rl' for you-shall-not-pass; choose from ap-marl, sc"),
+                      (["--eps", "0.05"], "--eps does not apply to you-shall-not-pass")):
+        p = subprocess.run([sys.executable, "-m", "imap_rl", "attack", "--task", "you-shall-not-pass", *args,
+                            "--run-dir", str(tmp_path / "r")], capture_output=True, text=True, timeout=120)
+        lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+        assert p.returncode == 2 and len(lines) == 1 and msg in lines[0], p.stderr
+        assert not (tmp_path / "r").exists()
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--task", "kick-and-defend", "--eps", "0.1",
+                        "--out", str(tmp_path / "e.json")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "--eps does not apply to kick-and-defend" in p.stderr and not (tmp_path / "e.json").exists()
+
+
 def test_game_classes_are_pettingzoo_parallel_envs(zoo):
     from pettingzoo.test import parallel_api_test
 

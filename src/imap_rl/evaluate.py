@@ -66,7 +66,11 @@ class EvaluateConfig:
             raise ImapError(f"--eps must be > 0, got {self.eps}")
         if self.norm not in ("linf", "l2"):
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
-        allowed = GAME_ATTACKS if resolve_task(self.task).is_game else ATTACKS
+        game = resolve_task(self.task).is_game
+        if game and (self.eps is not None or self.norm != "linf"):
+            raise ImapError(f"{'--eps' if self.eps is not None else '--norm'} does not apply to {self.task}: in a "
+                            "game the attacks are opponents (none: do-nothing, random, zoo)")
+        allowed = GAME_ATTACKS if game else ATTACKS
         bad = [a for a in self.attacks if a not in allowed]
         if bad or not self.attacks:
             raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for {self.task}; "

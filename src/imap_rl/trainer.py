@@ -45,7 +45,7 @@ class AttackConfig:
     """Everything that defines an attack run (the CLI's defaults come from here)."""
 
     task: str = "hopper"
-    """Task: hopper, walker2d, halfcheetah, ant."""
+    """Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."""
     victim: str | None = None
     """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper)."""
     method: str = "pc"
@@ -53,7 +53,9 @@ class AttackConfig:
     schedule: str = "const"
     """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
     threat: str = "observation"
-    """observation (perturb the victim's input) or action (perturb its output)."""
+    """observation (perturb the victim's input) or action (perturb its output). Games have one
+    threat, the opponent (the adversary plays the other agent): threat, eps, norm, white_box and
+    sim_backend keep their defaults there."""
     eps: float | None = None
     """Perturbation radius (default: the task's ε)."""
     norm: str = "linf"
@@ -101,9 +103,16 @@ class AttackConfig:
 
     def validate(self) -> None:
         task = resolve_task(self.task)
-        methods = (*METHODS, "ap-marl") if task.is_game else METHODS
+        methods = ("ap-marl", *(m for m in METHODS if m != "sa-rl")) if task.is_game else METHODS  # games: ap-marl is the bonus-free baseline
         if self.method not in methods:
-            raise ImapError(f"unknown method '{self.method}'; choose from {', '.join(methods)}")
+            raise ImapError(f"unknown method '{self.method}' for {self.task}; choose from {', '.join(methods)}")
+        if task.is_game:
+            given = [flag for flag, set_ in (("--threat", self.threat != "observation"), ("--eps", self.eps is not None),
+                                             ("--norm", self.norm != "linf"), ("--white-box", self.white_box),
+                                             ("--sim-backend", self.sim_backend != "direct")) if set_]
+            if given:
+                raise ImapError(f"{given[0]} does not apply to {self.task}: in a game the adversary plays the "
+                                "opponent; there is no perturbation of the victim")
         if self.schedule not in SCHEDULES:
             raise ImapError(f"unknown schedule '{self.schedule}'; choose from {', '.join(SCHEDULES)}")
         if self.threat not in THREATS:
