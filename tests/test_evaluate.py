@@ -88,7 +88,7 @@ def test_l2_ball_sampling_and_projection():
 @pytest.mark.parametrize("kwargs, msg", [
     ({"eps": 0.0}, "--eps must be > 0"), ({"eps": -0.1}, "--eps must be > 0"),
     ({"episodes": 0}, "--episodes"), ({"attacks": ("sa-rl",)}, "unknown attack"), ({"norm": "l1"}, "--norm"),
-    ({"task": "humanoid"}, "unknown task"),
+    ({"task": "humanoid"}, "unknown task"), ({"sim_threads": 0}, "--sim-threads must be ≥ 1"),
 ])
 def test_bad_config(kwargs, msg):
     with pytest.raises(ImapError, match=msg):

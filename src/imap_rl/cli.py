@@ -18,6 +18,7 @@ from rich.table import Table
 
 from .bonuses import BonusConfig
 from .errors import ImapError
+from .evaluate import EvaluateConfig
 from .ppo import PPOConfig
 from .rundir import slug
 from .trainer import AttackConfig
@@ -70,6 +71,7 @@ def evaluate(
     eps: Optional[float] = typer.Option(None, help="Perturbation radius in the victim's normalised observation space (default: the task's ε)."),
     norm: str = typer.Option("linf", help="Perturbation ball: linf or l2."),
     stochastic: bool = typer.Option(False, "--stochastic", help="Sample victim actions instead of the deterministic mean."),
+    sim_threads: int = typer.Option(EvaluateConfig.sim_threads, help="Threads running MuJoCo (the same episodes with any number; with --adversary: the run's)."),
     out: Optional[Path] = typer.Option(None, help="JSON output file (default: runs/eval/<time>-<task>-<victim>.json)."),
     zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory (default: $IMAP_RL_ZOO, ../shared/zoo, then the download cache)."),
     adversary: Optional[Path] = typer.Option(None, help="Re-evaluate a trained adversary: an attack RUN_DIR (or an adversary .pt file inside one); task, victim, ε and threat come from the run."),
@@ -90,7 +92,7 @@ def evaluate(
 
     attacks = tuple(attack) if attack else (GAME_ATTACKS if resolve_task(task).is_game else ATTACKS)
     cfg = EvaluateConfig(task=task, victim=victim, attacks=attacks, episodes=episodes, envs=envs, seed=seed,
-                         eps=eps, norm=norm, deterministic=not stochastic)  # type: ignore[arg-type]
+                         eps=eps, norm=norm, deterministic=not stochastic, sim_threads=sim_threads)  # type: ignore[arg-type]
     cfg.validate()
     with _progress() as bar:
         result = run(cfg, _episode_bars(bar, f"{task} · {victim or 'default victim'}"))

@@ -56,12 +56,16 @@ class EvaluateConfig:
     """Perturbation ball: linf (default) or l2."""
     deterministic: bool = True
     """Victim acts with its mean action (the evaluation protocol); False samples."""
+    sim_threads: int = 2
+    """Threads running MuJoCo (the same episodes with any number)."""
 
     def validate(self) -> None:
         if self.episodes < 1:
             raise ImapError(f"--episodes must be ≥ 1, got {self.episodes}")
         if self.envs < 1:
             raise ImapError(f"--envs must be ≥ 1, got {self.envs}")
+        if self.sim_threads < 1:
+            raise ImapError(f"--sim-threads must be ≥ 1, got {self.sim_threads}")
         if self.eps is not None and not self.eps > 0:
             raise ImapError(f"--eps must be > 0, got {self.eps}")
         if self.norm not in ("linf", "l2"):
@@ -250,7 +254,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int],
     cfg.validate()
     task = resolve_task(cfg.task)
     threat = make_threat(cfg.task, cfg.victim, min(cfg.envs, cfg.episodes), eps=cfg.eps, norm=cfg.norm,
-                         deterministic=cfg.deterministic, seed=cfg.seed)
+                         deterministic=cfg.deterministic, seed=cfg.seed, sim_threads=cfg.sim_threads)
     attacks = baseline_attacks(cfg.task, cfg.attacks, cfg.norm, threat.act_dim)
     victim = threat.victim.description
     eps = getattr(threat, "eps", None)
