@@ -271,3 +271,25 @@ def test_gymnasium_backend_gives_the_same_run(tmp_path):
     with pytest.raises(ImapError, match="unknown --sim-backend 'envpool'; choose from direct, gymnasium"):
         attack(tiny(sim_backend="envpool"), run_dir=tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
+
+
+def test_bias_reduction_in_a_game_reads_the_per_step_mean_reward(tmp_path, zoo):
+    """BR's J_k is the adversary's mean extrinsic reward per step of the batch (SPEC), in games too,
+    where the ±1 arrives at episode ends: replaying the logged batches through Schedule gives the
+    logged λ and τ. (The mean outcome per finished episode, ≈ -1 while the victim wins, put the
+    target J/1.2 out of reach and switched the bonus off within ~20 updates.)"""
+    from imap_rl.schedules import Schedule
+
+    cfg = AttackConfig(task="you-shall-not-pass", method="pc", schedule="br", steps=3 * 2048, envs=16,
+                       steps_per_update=2048, eval_episodes=0, ppo=PPOConfig(minibatch=512, epochs=1))
+    attack(cfg, run_dir=tmp_path / "r")
+    rows = metrics(tmp_path / "r")
+    assert sum(int(r["episodes"]) for r in rows) > 0  # some batches hold wins or losses
+    replay = Schedule("br", eta=cfg.eta)
+    for r in rows:
+        assert float(r["tau"]) == pytest.approx(replay.tau)  # τ used in this update
+        n = int(r["episodes"])
+        per_step = float(r["r_ex"]) * n / cfg.steps_per_update if n else 0.0  # r_ex: mean outcome per episode
+        replay.update(0.0, per_step)
+        assert float(r["lambda"]) == pytest.approx(replay.lam, abs=1e-12)
+    assert 0 < replay.lam < 1  # a slow anneal, not the per-episode collapse

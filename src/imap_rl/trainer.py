@@ -203,7 +203,7 @@ class Trainer:
         self.is_game = bool(getattr(threat, "is_game", False))
         self.bonus = IntrinsicBonus(cfg.method, threat.obs_dim, threat.victim_obs_dim, threat.act_dim, cfg.bonus,
                                     multi_agent=self.is_game, hidden=p.hidden, lr=p.lr, max_grad_norm=p.max_grad_norm)
-        self.schedule = Schedule(cfg.schedule, eta=cfg.eta, success_task=self.is_game)
+        self.schedule = Schedule(cfg.schedule, eta=cfg.eta)  # games are not success tasks: J is a per-step mean
         self.update_idx = 0
         self.step = 0
         self.elapsed = 0.0
@@ -348,14 +348,18 @@ class Trainer:
         self.step += n_steps
         self.update_idx += 1
         eps = batch["episodes"]
-        # J_k: the adversary's average extrinsic reward of this batch (games: its mean outcome per finished episode)
+        # J_k of BR (SPEC): the adversary's average extrinsic reward per step of this batch — in games
+        # too, whose ±1 arrives at episode ends. (Until session 7 games used the mean outcome per
+        # finished episode, ≈ -0.95 early on: the target J/1.2 was then out of reach and λ grew by
+        # ~1.6 per update, τ < 0.02 after 20 updates; per step, τ anneals over hundreds of updates.)
+        j_br = float(batch["r"].mean())
+        # the r_ex column: J_k; for games the mean outcome per finished episode (+1 win, -1 loss, 0 draw)
         if self.is_game:
             j = float(np.mean([e.adversary_return for e in eps])) if eps else float("nan")
         else:
-            j = float(batch["r"].mean())
+            j = j_br
         tau_used = self.schedule.tau if self.bonus.active else 0.0
-        if np.isfinite(j):
-            self.schedule.update(self.step / self.cfg.steps, j)
+        self.schedule.update(self.step / self.cfg.steps, j_br)
         self.elapsed += t3 - t0
         self.recent_returns.extend(e.victim_return for e in eps)
         nan = float("nan")
