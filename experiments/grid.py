@@ -3,7 +3,7 @@
     python experiments/grid.py dense-ppo            # run (or continue) the grid
     python experiments/grid.py dense-ppo --table    # only rebuild the table from finished runs
     python experiments/grid.py ysnp-20m --progress  # where the unfinished runs stand (progress.md)
-    python experiments/grid.py ysnp-20m --curve     # games: 200-episode ASR of the snapshots every 2M steps
+    python experiments/grid.py ysnp-20m --curve     # games: 200-episode ASR of the snapshots every 1M steps
 
 Run directories go to ``runs/experiments/<grid>/<name>`` (not committed: checkpoints are
 large); a finished run has ``evaluation.json``, an unfinished one is resumed with
@@ -322,7 +322,7 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         print(text, end="")
 
 
-MILESTONE = 2_000_000
+MILESTONE = 1_000_000
 """Steps between the learning-curve evaluations of ``--curve``."""
 
 
