@@ -273,22 +273,22 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
     lines = [f"# Grid `{grid}`: progress", "",
              f"Rebuild: `python experiments/grid.py {grid} --progress`. Training-batch figures (the episodes that ended "
              "in each update's collection, stochastic adversary), not the final 200-episode evaluation.", "",
-             "| run | state | steps | last update | recent | per million steps | hours left at the recent median rate |",
-             "|---|---|---|---|---|---|---|"]
+             "| run | state | steps | last update | recent | per million steps | τ now | hours left at the recent median rate |",
+             "|---|---|---|---|---|---|---|---|"]
     committed = _committed_rows(grid)
     for name, args in GRIDS[grid]:
         run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
         src = run_dir if (run_dir / "metrics.csv").exists() else carry
         total = _steps_asked(args)
         if (run_dir / "evaluation.json").exists() or name in committed:
-            lines.append(f"| {name} | finished | {total:,} | | | | |")
+            lines.append(f"| {name} | finished | {total:,} | | | | | |")
             continue
         if not (src / "metrics.csv").exists():
-            lines.append(f"| {name} | not started | 0 / {total:,} | | | | |")
+            lines.append(f"| {name} | not started | 0 / {total:,} | | | | | |")
             continue
         rows = [r for r in csv.DictReader(io.StringIO((src / "metrics.csv").read_text()))]
         if not rows:
-            lines.append(f"| {name} | started | 0 / {total:,} | | | | |")
+            lines.append(f"| {name} | started | 0 / {total:,} | | | | | |")
             continue
         f = lambda r, k: float(r[k])  # noqa: E731
         game = not np.isnan(f(rows[-1], "asr"))
@@ -311,7 +311,7 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         left = (total - step) / rate / 3600 if rate > 0 else float("nan")
         lines.append(f"| {name} | {'running here' if src == run_dir else 'carried'} | {step:,} / {total:,} | "
                      f"{rows[-1]['update']} | {fmt(mean_of(recent))} (last {len(recent)} updates) | {curve} | "
-                     f"{left:.1f} ({rate:.0f} steps/s) |")
+                     f"{float(rows[-1]['tau']):.3g} | {left:.1f} ({rate:.0f} steps/s) |")
     out = ROOT / grid
     out.mkdir(exist_ok=True)
     text = "\n".join(lines) + "\n"
