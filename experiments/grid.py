@@ -421,10 +421,11 @@ def _write_curve(grid: str, rows: list[dict]) -> None:
     (out / ".curve.md.tmp").write_text("\n".join(lines) + "\n")
     (out / ".curve.md.tmp").replace(out / "curve.md")
     series = []
-    for k, n in enumerate(names):
+    for k, (n, _) in enumerate(GRIDS[grid]):  # every run with evaluations or training batches
         mine = [r for r in rows if r["name"] == n]
-        series.append(Series(f"{n.split('-', 1)[1]} (eval)", [r["step"] for r in mine], [r["asr"] for r in mine],
-                             [r["asr_ci95"][0] for r in mine], [r["asr_ci95"][1] for r in mine], colour=k))
+        if mine:
+            series.append(Series(f"{n.split('-', 1)[1]} (eval)", [r["step"] for r in mine], [r["asr"] for r in mine],
+                                 [r["asr_ci95"][0] for r in mine], [r["asr_ci95"][1] for r in mine], colour=k))
         batch = _batch_asr(grid, n)
         if batch:
             series.append(Series(f"{n.split('-', 1)[1]} (batch)", [x for x, _ in batch], [y for _, y in batch],
