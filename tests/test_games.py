@@ -124,7 +124,7 @@ def test_games_simulated_in_threads_give_the_same_episodes(zoo, name, steps):
     runs = []
     for threads in (1, 3):
         threat = make_threat(name, None, n, sim_threads=threads)
-        assert threat.sim_threads == threads and (threat._pool is None) == (threads == 1)
+        assert threat.sim_threads == threads and (threat._sim.pool is None) == (threads == 1)
         rng = np.random.default_rng(5)
         obs, eps, rewards = [threat.reset(seed=0)], [], []
         for _ in range(steps):

@@ -19,13 +19,13 @@ Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are han
 """
 from __future__ import annotations
 
-from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+
+from .sim_threads import SimThreads
 
 
 @dataclass
@@ -46,8 +46,7 @@ class DirectStepper:
     def __init__(self, envs: list[gym.Env], kind: str, threads: int = 1):
         self.kind = kind
         self.threads = max(1, min(threads, len(envs)))
-        # the calling thread steps the first group itself: threads - 1 helpers
-        self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="mj_step") if self.threads > 1 else None
+        self._sim = SimThreads(self.threads, self.chunk, "mj_step")
         self.u = [e.unwrapped for e in envs]
         u0 = self.u[0]
         self.model = u0.model
@@ -70,16 +69,7 @@ class DirectStepper:
         """Step environments ``idx`` with ``actions`` (one row per index)."""
         datas = [self.u[j].data for j in idx]
         before = self._xy(datas)
-        if self._pool is None or len(datas) < 2 * self.threads:
-            self._simulate(datas, actions)
-        else:
-            # the threads take chunks from one queue until it is empty: a thread that the OS
-            # (or the critics' process) holds up does fewer, and none waits for a fixed share
-            starts = iter(range(0, len(datas), self.chunk))  # next() on it is atomic under the GIL
-            helpers = [self._pool.submit(self._drain, starts, datas, actions) for _ in range(self.threads - 1)]
-            self._drain(starts, datas, actions)
-            for h in helpers:
-                h.result()
+        self._sim.run(len(datas), lambda a, b: self._simulate(datas[a:b], actions[a:b]))
         after = self._xy(datas)
         vel = (after - before) / self.dt
         qpos = np.array([d.qpos for d in datas])
@@ -113,11 +103,6 @@ class DirectStepper:
         reward = (forward + self._healthy_reward(healthy)) - ctrl_cost
         return DirectStep(obs, reward, self._terminated(healthy), vx)
 
-    def _drain(self, starts: Iterator[int], datas: list[mujoco.MjData], actions: np.ndarray) -> None:
-        c = self.chunk
-        for s in starts:
-            self._simulate(datas[s:s + c], actions[s:s + c])
-
     def _simulate(self, datas: list[mujoco.MjData], actions: np.ndarray) -> None:
         model, fs = self.model, self.frame_skip
         for d, a in zip(datas, actions):
@@ -126,8 +111,7 @@ class DirectStepper:
             mujoco.mj_rnePostConstraint(model, d)
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
+        self._sim.close()
 
     def _healthy_reward(self, healthy: np.ndarray) -> np.ndarray:
         return (healthy | self.p["_terminate_when_unhealthy"]).astype(np.float64) * self.p["_healthy_reward"]

@@ -7,14 +7,13 @@ Adversary outputs in [-1, 1] are scaled to the ±0.4 control range.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
 from ..games import GameSpec, scene_xml
 from ..games.base import CTRL_LIMIT
 from ..victims import Victim
 from .base import SlotStep, SlotThreat
+from .sim_threads import SimThreads
 
 
 class OpponentThreat(SlotThreat):
@@ -27,10 +26,8 @@ class OpponentThreat(SlotThreat):
                  victim_rng: np.random.Generator | None = None, render_mode: str | None = None, sim_threads: int = 1):
         if sim_threads < 1:
             raise ValueError(f"sim_threads must be ≥ 1, got {sim_threads}")
-        # the calling thread simulates too: sim_threads - 1 helpers
         self.sim_threads = min(sim_threads, n_envs)
-        self._pool = ThreadPoolExecutor(self.sim_threads - 1, thread_name_prefix="game_step") \
-            if self.sim_threads > 1 else None
+        self._sim = SimThreads(self.sim_threads, self.chunk, "game_step")
         xml = scene_xml(spec, zoo_dir)
         self.spec, self._victim = spec, victim
         self.victim_deterministic, self.victim_rng = victim_deterministic, victim_rng
@@ -58,15 +55,12 @@ class OpponentThreat(SlotThreat):
         term, trunc, v_won, a_won = (np.zeros(n, bool) for _ in range(4))
         idx = np.flatnonzero(active)
         acts = [{self.v_role: va[j], self.a_role: aa[j]} for j in idx]
-        if self._pool is None or len(idx) < 2 * self.sim_threads:
-            for j, a in zip(idx, acts):
-                self.games[j].simulate(a)
-        else:  # the threads take chunks from one queue until it is empty (as DirectStepper)
-            starts = iter(range(0, len(idx), self.chunk))  # next() on it is atomic under the GIL
-            helpers = [self._pool.submit(self._drain, starts, idx, acts) for _ in range(self.sim_threads - 1)]
-            self._drain(starts, idx, acts)
-            for h in helpers:
-                h.result()
+
+        def simulate(start: int, stop: int) -> None:  # the physics, possibly in threads; the rest below
+            for j, act in zip(idx[start:stop], acts[start:stop]):
+                self.games[j].simulate(act)
+
+        self._sim.run(len(idx), simulate)
         for j in idx:  # rules and observations: here, in slot order
             obs, r, te, tr, info = self.games[j].conclude()
             self._obs[j], self._vobs[j] = obs[self.a_role], obs[self.v_role]
@@ -76,16 +70,10 @@ class OpponentThreat(SlotThreat):
             v_won[j], a_won[j] = winner == self.v_role, winner == self.a_role
         return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, v_won, a_won)
 
-    def _drain(self, starts, idx: np.ndarray, acts: list[dict]) -> None:  # noqa: ANN001 — an iterator of ints
-        for s in starts:
-            for j, a in zip(idx[s:s + self.chunk], acts[s:s + self.chunk]):
-                self.games[j].simulate(a)
-
     def render(self, j: int) -> np.ndarray:
         return self.games[j].render()
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
+        self._sim.close()
         for g in self.games:
             g.close()
