@@ -74,11 +74,15 @@ class EvaluateConfig:
         if game and (self.eps is not None or self.norm != "linf"):
             raise ImapError(f"{'--eps' if self.eps is not None else '--norm'} does not apply to {self.task}: in a "
                             "game the attacks are opponents (none: do-nothing, random, zoo)")
-        allowed = GAME_ATTACKS if game else ATTACKS
-        bad = [a for a in self.attacks if a not in allowed]
-        if bad or not self.attacks:
-            raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for {self.task}; "
-                            f"choose from {', '.join(allowed)}")
+        check_attacks(self.attacks, GAME_ATTACKS if game else ATTACKS, self.task)
+
+
+def check_attacks(names: tuple[str, ...], allowed: tuple[str, ...], where: str) -> None:
+    """An ImapError naming the first attack of ``names`` not in ``allowed`` (or none given)."""
+    bad = [a for a in names if a not in allowed]
+    if bad or not names:
+        raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for {where}; "
+                        f"choose from {', '.join(allowed)}")
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -276,10 +280,7 @@ def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None,
     task = resolve_task(cfg.task)
     allowed = (*(GAME_ATTACKS if task.is_game else ATTACKS), "adversary")
     names = allowed if attacks is None else tuple(attacks)
-    bad = [a for a in names if a not in allowed]
-    if bad or not names:
-        raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for a {cfg.task} adversary; "
-                        f"choose from {', '.join(allowed)}")
+    check_attacks(names, allowed, f"a {cfg.task} adversary")
     threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
                          eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box,
                          sim_threads=cfg.sim_threads)  # the same episodes with any number of threads
