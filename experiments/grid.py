@@ -160,9 +160,10 @@ def _is_game(grid: str) -> bool:
 
 
 def _carry_loop(grid: str, every_s: float, stop: threading.Event) -> None:
+    game = _is_game(grid)
     while not stop.wait(every_s):
         carry_all(grid)
-        if _is_game(grid):
+        if game:
             try:
                 curve(grid, quiet=True)
             except Exception as exc:  # noqa: BLE001 — a report must never stop the runs
@@ -266,6 +267,28 @@ def _steps_asked(args: list[str]) -> int:
     return int(args[args.index("--steps") + 1])
 
 
+def _metrics_source(grid: str, name: str) -> Path:
+    """Where a run's metrics.csv is read: its run directory here, else its committed carry."""
+    run_dir = RUNS / grid / name
+    return run_dir if (run_dir / "metrics.csv").exists() else _carry_dir(grid, name)
+
+
+def _episode_mean(rows: list[dict], key: str) -> float:
+    """Mean of ``key`` per episode: each update weighted by the episodes that ended in it."""
+    w = np.array([float(r["episodes"]) for r in rows])
+    v = np.array([float(r[key]) for r in rows])
+    ok = (w > 0) & np.isfinite(v)
+    return float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
+
+
+def _per_million(rows: list[dict], key: str) -> list[tuple[int, float]]:
+    """(million-step bin, episode mean of ``key`` in it) for every bin holding updates."""
+    bins: dict[int, list[dict]] = {}
+    for r in rows:
+        bins.setdefault(int(float(r["step"]) - 1) // 1_000_000, []).append(r)
+    return [(b, _episode_mean(v, key)) for b, v in sorted(bins.items())]
+
+
 def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
     """Print and write ``experiments/<grid>/progress.md``: each run's steps, its training-batch
     success rate (games) or victim return per million steps, and the hours left at its recent
@@ -277,8 +300,7 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
              "|---|---|---|---|---|---|---|---|"]
     committed = _committed_rows(grid)
     for name, args in GRIDS[grid]:
-        run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
-        src = run_dir if (run_dir / "metrics.csv").exists() else carry
+        run_dir, src = RUNS / grid / name, _metrics_source(grid, name)
         total = _steps_asked(args)
         if (run_dir / "evaluation.json").exists() or name in committed:
             lines.append(f"| {name} | finished | {total:,} | | | | | |")
@@ -293,24 +315,14 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         f = lambda r, k: float(r[k])  # noqa: E731
         game = not np.isnan(f(rows[-1], "asr"))
         key = "asr" if game else "victim_return"
-
-        def mean_of(rs: list[dict]) -> float:  # per episode: weighted by each update's finished episodes
-            w = np.array([f(r, "episodes") for r in rs])
-            v = np.array([f(r, key) for r in rs])
-            ok = (w > 0) & np.isfinite(v)
-            return float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
-
         fmt = (lambda x: f"{100 * x:.1f} %") if game else (lambda x: f"{x:.0f}")  # noqa: E731
         recent = rows[-window:]
-        bins = {}
-        for r in rows:
-            bins.setdefault(int(f(r, "step") - 1) // 1_000_000, []).append(r)
-        curve = " · ".join(fmt(mean_of(v)) for _, v in sorted(bins.items()))
+        curve = " · ".join(fmt(v) for _, v in _per_million(rows, key))
         rate = float(np.median([f(r, "fps") for r in recent]))  # the median: robust to the odd paused update
         step = int(f(rows[-1], "step"))
         left = (total - step) / rate / 3600 if rate > 0 else float("nan")
         lines.append(f"| {name} | {'running here' if src == run_dir else 'carried'} | {step:,} / {total:,} | "
-                     f"{rows[-1]['update']} | {fmt(mean_of(recent))} (last {len(recent)} updates) | {curve} | "
+                     f"{rows[-1]['update']} | {fmt(_episode_mean(recent, key))} (last {len(recent)} updates) | {curve} | "
                      f"{float(rows[-1]['tau']):.3g} | {left:.1f} ({rate:.0f} steps/s) |")
     out = ROOT / grid
     out.mkdir(exist_ok=True)
@@ -381,17 +393,12 @@ def curve(grid: str, every: int = MILESTONE, episodes: int = 200, quiet: bool = 
 
 
 def _batch_asr(grid: str, name: str) -> list[tuple[int, float]]:
-    """Training-batch ASR per million steps (episode-weighted), from the run directory or the carry."""
-    run_dir = RUNS / grid / name
-    src = run_dir if (run_dir / "metrics.csv").exists() else _carry_dir(grid, name)
+    """Training-batch ASR per million steps (episode-weighted; x at the bin's middle)."""
+    src = _metrics_source(grid, name)
     if not (src / "metrics.csv").exists():
         return []
-    bins: dict[int, list[tuple[float, float]]] = {}
-    for r in csv.DictReader(io.StringIO((src / "metrics.csv").read_text())):
-        w, v = float(r["episodes"]), float(r["asr"])
-        if w > 0 and np.isfinite(v):
-            bins.setdefault(int(float(r["step"]) - 1) // 1_000_000, []).append((w, v))
-    return [(1_000_000 * b + 500_000, sum(w * v for w, v in wv) / sum(w for w, _ in wv)) for b, wv in sorted(bins.items())]
+    rows = list(csv.DictReader(io.StringIO((src / "metrics.csv").read_text())))
+    return [(1_000_000 * b + 500_000, v) for b, v in _per_million(rows, "asr") if np.isfinite(v)]
 
 
 def _write_curve(grid: str, rows: list[dict]) -> None:
