@@ -4,6 +4,8 @@
     python experiments/grid.py dense-ppo --table    # only rebuild the table from finished runs
     python experiments/grid.py ysnp-20m --progress  # where the unfinished runs stand (progress.md)
     python experiments/grid.py ysnp-20m --curve     # games: 200-episode ASR of the snapshots every 1M steps
+    python experiments/grid.py ysnp-20m --parallel 4 --lockstep 1000000  # runs ahead by > 1M steps wait
+    kill <grid pid>                                 # stop: the runs end, the last checkpoints are carried
 
 Run directories go to ``runs/experiments/<grid>/<name>`` (not committed: checkpoints are
 large); a finished run has ``evaluation.json``, an unfinished one is resumed with
@@ -11,6 +13,11 @@ large); a finished run has ``evaluation.json``, an unfinished one is resumed wit
 ``results.json`` under ``experiments/<grid>/`` are rewritten atomically. In a game grid every
 carry also evaluates the adversary snapshots that passed a milestone (``--curve``: one row per run
 and milestone in ``curve.json``, never evaluated twice; ``curve.md`` and ``curve.svg`` show them).
+
+``--lockstep STEPS`` (see ``pacer.py``) pauses every run more than STEPS ahead of the slowest running
+one until the slowest is within STEPS/2: the cores go to the runs that set the budget all runs have
+passed, which is where a curve compares them. SIGTERM to the grid ends its runs (paused ones are
+continued so they can end; each keeps its last checkpoint), starts no queued run and carries.
 
 Runs that outlive a session: every ``--carry-every`` minutes (and when the grid stops) the
 latest checkpoint of each unfinished run is copied, without its kNN histories, to
@@ -28,6 +35,7 @@ import io
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -43,7 +51,17 @@ from imap_rl.rundir import RunDir
 from imap_rl.trainer import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parent
-sys.path.insert(0, str(ROOT))  # svgplot, beside this script, also when the grid is imported (tests)
+sys.path.insert(0, str(ROOT))  # svgplot and pacer, beside this script, also when the grid is imported (tests)
+from pacer import Pacer  # noqa: E402
+
+_PACER: Pacer | None = None
+"""The grid's lockstep (``--lockstep``), when asked for."""
+_STOPPING = threading.Event()
+"""Set by SIGTERM: queued runs are not started."""
+PACE_EVERY_S = 30.0
+"""Seconds between the lockstep's looks at the runs' steps."""
+_LIVE: dict[str, subprocess.Popen] = {}
+"""The runs this grid process is training now."""
 RUNS = ROOT.parent / "runs" / "experiments"
 STEPS = 2_000_000
 
@@ -209,12 +227,29 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
         [*args, "--sim-threads", "1", "--run-dir", str(run_dir)]
     env = {**os.environ, "IMAP_RL_FAISS_THREADS": "1"}  # two runs share the two cores
     try:
+        if _STOPPING.is_set():
+            return f"{name}: not started (the grid is stopping)"
         with log.open("a") as f:
-            rc = subprocess.call([sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f, stderr=subprocess.STDOUT,
-                                 env=env)
+            proc = subprocess.Popen([sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f,
+                                    stderr=subprocess.STDOUT, env=env)
+            _LIVE[name] = proc
+            if _PACER is not None:
+                _PACER.add(name, proc, run_dir)
+            try:
+                rc = proc.wait()
+            finally:
+                _LIVE.pop(name, None)
+                if _PACER is not None:
+                    _PACER.remove(name)
     finally:
         lock.unlink(missing_ok=True)
     return f"{name}: exit {rc}"
+
+
+def _pace_loop(pacer: Pacer, every_s: float, stop: threading.Event) -> None:
+    while not stop.wait(every_s):
+        for line in pacer.tick():
+            print(time.strftime("%H:%M:%S"), line, flush=True)
 
 
 def table(grid: str) -> None:
@@ -321,7 +356,9 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         rate = float(np.median([f(r, "fps") for r in recent]))  # the median: robust to the odd paused update
         step = int(f(rows[-1], "step"))
         left = (total - step) / rate / 3600 if rate > 0 else float("nan")
-        lines.append(f"| {name} | {'running here' if src == run_dir else 'carried'} | {step:,} / {total:,} | "
+        state = "carried" if src != run_dir else \
+            "paused (lockstep)" if _PACER is not None and name in _PACER.paused else "running here"
+        lines.append(f"| {name} | {state} | {step:,} / {total:,} | "
                      f"{rows[-1]['update']} | {fmt(_episode_mean(recent, key))} (last {len(recent)} updates) | {curve} | "
                      f"{float(rows[-1]['tau']):.3g} | {left:.1f} ({rate:.0f} steps/s) |")
     out = ROOT / grid
@@ -482,9 +519,15 @@ def main() -> None:
                    help="only evaluate the adversary snapshots at every --every steps (200 episodes each) and write "
                         "experiments/<grid>/curve.{json,md,svg}; a grid run does this on every carry")
     p.add_argument("--every", type=int, default=MILESTONE, metavar="STEPS", help="steps between --curve milestones")
+    p.add_argument("--lockstep", type=int, default=0, metavar="STEPS",
+                   help="pause (SIGSTOP) every run more than STEPS env steps ahead of the slowest running one until "
+                        "the slowest is within STEPS/2, so the cores go to the runs that set the budget all runs "
+                        "have passed (the curve's equal-budget comparison); 0: off")
     args = p.parse_args()
     if args.every < 1:
         p.error("--every must be ≥ 1")
+    if args.lockstep < 0:
+        p.error("--lockstep must be ≥ 0 (0: off)")
     if args.curve:
         if not _is_game(args.grid):
             p.error(f"--curve needs a game grid (ASR); {args.grid} is not one")
@@ -495,18 +538,38 @@ def main() -> None:
         return progress(args.grid)
     if args.carry:
         return carry_all(args.grid)
+    global _PACER
     stop = threading.Event()
     threading.Thread(target=_carry_loop, args=(args.grid, 60 * args.carry_every, stop), daemon=True).start()
+    if args.lockstep:
+        _PACER = Pacer(args.lockstep)
+        threading.Thread(target=_pace_loop, args=(_PACER, PACE_EVERY_S, stop), daemon=True).start()
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    pool = ThreadPoolExecutor(args.parallel)
     try:
-        with ThreadPoolExecutor(args.parallel) as pool:
-            futures = [pool.submit(run_one, args.grid, n, a) for n, a in GRIDS[args.grid]]
-            for f in futures:
-                result = f.result()
-                print(time.strftime("%H:%M:%S"), result, flush=True)
-                table(args.grid)
+        futures = [pool.submit(run_one, args.grid, n, a) for n, a in GRIDS[args.grid]]
+        for f in futures:
+            result = f.result()
+            print(time.strftime("%H:%M:%S"), result, flush=True)
+            table(args.grid)
     finally:
         stop.set()
+        pool.shutdown(wait=True, cancel_futures=True)  # a SIGTERM: the runs end first (their last checkpoint stays)
         carry_all(args.grid)
+
+
+def _on_sigterm(signum, frame) -> None:
+    """Stop the grid: end its runs (each keeps its last checkpoint; paused ones are continued so they can
+    end), start no queued one, carry, exit 143."""
+    _STOPPING.set()
+    for proc in list(_LIVE.values()):
+        try:
+            proc.send_signal(signal.SIGTERM)  # also when only the grid's own pid got it
+        except ProcessLookupError:
+            pass
+    if _PACER is not None:
+        _PACER.release()  # a stopped process acts on its SIGTERM once continued
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":
