@@ -6,7 +6,8 @@ costs it ~20 % of the rate of an AP-MARL run), so the budget all runs have passe
 the slowest one, and the cores the leaders spend beyond it buy nothing for that comparison.
 A :class:`Pacer` stops (SIGSTOP, the run's process and its children: the critics' worker) every
 run more than ``lead`` steps ahead of the slowest live run, and continues it (SIGCONT) once the
-slowest is within ``lead // 2`` of it. Stopped processes keep their memory and state; nothing in
+slowest is within ``lead // 2`` of it; a paused run is stopped again on every look, so that a
+``pkill -CONT`` meant for a grid paused by hand does not undo the lockstep. Stopped processes keep their memory and state; nothing in
 training reads the wall clock except the logged ``time_s``/``fps`` of the update that spans the
 pause, so a paced run computes exactly what an unpaced one does.
 """
@@ -104,6 +105,8 @@ class Pacer:
                     _signal_tree(proc.pid, signal.SIGCONT)
                     self.paused.discard(name)
                     changes.append(f"{name}: continued at {steps[name]:,} steps, {ahead:,} ahead of the slowest run")
+                elif name in self.paused:
+                    _signal_tree(proc.pid, signal.SIGSTOP)  # again: a SIGCONT from outside does not undo the lockstep
         return changes
 
     def release(self) -> None:

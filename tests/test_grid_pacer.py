@@ -2,6 +2,7 @@
 import csv
 import importlib.util
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -61,7 +62,9 @@ def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
         assert p.paused == {"lead"} and [state(q) for q in tree] == ["T", "T"]
         assert state(procs["slow"].pid, "S") != "T"
         write_metrics(tmp_path / "slow", [4400])  # within the lead, not yet within half of it
-        assert p.tick() == [] and p.paused == {"lead"}
+        for q in tree:
+            os.kill(q, signal.SIGCONT)  # continued from outside (a grid paused and continued by hand)
+        assert p.tick() == [] and p.paused == {"lead"} and [state(q) for q in tree] == ["T", "T"]
         write_metrics(tmp_path / "slow", [4600])
         assert p.tick() == ["lead: continued at 5,000 steps, 400 ahead of the slowest run"]
         assert p.paused == set() and all(state(q, "S") != "T" for q in tree)
