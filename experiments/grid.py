@@ -562,6 +562,7 @@ def _on_sigterm(signum, frame) -> None:
     """Stop the grid: end its runs (each keeps its last checkpoint; paused ones are continued so they can
     end), start no queued one, carry, exit 143."""
     _STOPPING.set()
+    print(time.strftime("%H:%M:%S"), f"SIGTERM: ending {', '.join(_LIVE) or 'no run'}, then carrying", flush=True)
     for proc in list(_LIVE.values()):
         try:
             proc.send_signal(signal.SIGTERM)  # also when only the grid's own pid got it
