@@ -509,7 +509,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("grid", choices=sorted(GRIDS))
     p.add_argument("--table", action="store_true", help="only rebuild the results table")
-    p.add_argument("--parallel", type=int, default=2)
+    p.add_argument("--parallel", type=int, default=2, metavar="N", help="runs trained at once (default 2)")
     p.add_argument("--carry-every", type=float, default=10.0, metavar="MIN",
                    help="minutes between copies of unfinished runs' checkpoints to experiments/<grid>/carry/")
     p.add_argument("--carry", action="store_true", help="only copy the unfinished runs' checkpoints once, then exit")
@@ -526,6 +526,8 @@ def main() -> None:
     args = p.parse_args()
     if args.every < 1:
         p.error("--every must be ≥ 1")
+    if args.parallel < 1:
+        p.error("--parallel must be ≥ 1")
     if args.lockstep < 0:
         p.error("--lockstep must be ≥ 0 (0: off)")
     if args.curve:
