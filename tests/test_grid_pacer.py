@@ -156,3 +156,11 @@ g.main()
     assert leftover == [], "runs outlived the grid"
     for name in ("a", "b"):
         assert (tmp_path / "experiments" / "t" / "carry" / name / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("flags, message", [(["--lockstep", "-1"], "--lockstep must be ≥ 0"),
+                                            (["--parallel", "0"], "--parallel must be ≥ 1")])
+def test_bad_grid_options_exit_2_before_any_run(tmp_path, flags, message):
+    r = subprocess.run([sys.executable, str(EXPERIMENTS / "grid.py"), "ysnp-20m", *flags], capture_output=True,
+                       text=True, cwd=tmp_path)
+    assert r.returncode == 2 and message in r.stderr
