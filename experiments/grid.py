@@ -52,16 +52,13 @@ from imap_rl.trainer import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))  # svgplot and pacer, beside this script, also when the grid is imported (tests)
-from pacer import Pacer  # noqa: E402
+from pacer import Pacer, stopped  # noqa: E402
 
-_PACER: Pacer | None = None
-"""The grid's lockstep (``--lockstep``), when asked for."""
-_STOPPING = threading.Event()
-"""Set by SIGTERM: queued runs are not started."""
+_LIVE = Pacer()
+"""The runs this grid process is training now, and their lockstep (``--lockstep`` sets its lead);
+after SIGTERM it starts no run."""
 PACE_EVERY_S = 30.0
 """Seconds between the lockstep's looks at the runs' steps."""
-_LIVE: dict[str, subprocess.Popen] = {}
-"""The runs this grid process is training now."""
 RUNS = ROOT.parent / "runs" / "experiments"
 STEPS = 2_000_000
 
@@ -227,20 +224,15 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
         [*args, "--sim-threads", "1", "--run-dir", str(run_dir)]
     env = {**os.environ, "IMAP_RL_FAISS_THREADS": "1"}  # two runs share the two cores
     try:
-        if _STOPPING.is_set():
-            return f"{name}: not started (the grid is stopping)"
         with log.open("a") as f:
-            proc = subprocess.Popen([sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f,
-                                    stderr=subprocess.STDOUT, env=env)
-            _LIVE[name] = proc
-            if _PACER is not None:
-                _PACER.add(name, proc, run_dir)
+            proc = _LIVE.start(name, run_dir, lambda: subprocess.Popen(
+                [sys.executable, "-m", "imap_rl", "attack", *cmd], stdout=f, stderr=subprocess.STDOUT, env=env))
+            if proc is None:
+                return f"{name}: not started (the grid is stopping)"
             try:
                 rc = proc.wait()
             finally:
-                _LIVE.pop(name, None)
-                if _PACER is not None:
-                    _PACER.remove(name)
+                _LIVE.remove(name)
     finally:
         lock.unlink(missing_ok=True)
     return f"{name}: exit {rc}"
@@ -357,7 +349,7 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         step = int(f(rows[-1], "step"))
         left = (total - step) / rate / 3600 if rate > 0 else float("nan")
         state = "carried" if src != run_dir else \
-            "paused (lockstep)" if _PACER is not None and name in _PACER.paused else "running here"
+            "paused" if stopped(run_dir) else "running here"
         lines.append(f"| {name} | {state} | {step:,} / {total:,} | "
                      f"{rows[-1]['update']} | {fmt(_episode_mean(recent, key))} (last {len(recent)} updates) | {curve} | "
                      f"{float(rows[-1]['tau']):.3g} | {left:.1f} ({rate:.0f} steps/s) |")
@@ -540,12 +532,11 @@ def main() -> None:
         return progress(args.grid)
     if args.carry:
         return carry_all(args.grid)
-    global _PACER
     stop = threading.Event()
     threading.Thread(target=_carry_loop, args=(args.grid, 60 * args.carry_every, stop), daemon=True).start()
     if args.lockstep:
-        _PACER = Pacer(args.lockstep)
-        threading.Thread(target=_pace_loop, args=(_PACER, PACE_EVERY_S, stop), daemon=True).start()
+        _LIVE.lead = args.lockstep
+        threading.Thread(target=_pace_loop, args=(_LIVE, PACE_EVERY_S, stop), daemon=True).start()
     signal.signal(signal.SIGTERM, _on_sigterm)
     pool = ThreadPoolExecutor(args.parallel)
     try:
@@ -563,15 +554,8 @@ def main() -> None:
 def _on_sigterm(signum, frame) -> None:
     """Stop the grid: end its runs (each keeps its last checkpoint; paused ones are continued so they can
     end), start no queued one, carry, exit 143."""
-    _STOPPING.set()
-    print(time.strftime("%H:%M:%S"), f"SIGTERM: ending {', '.join(_LIVE) or 'no run'}, then carrying", flush=True)
-    for proc in list(_LIVE.values()):
-        try:
-            proc.send_signal(signal.SIGTERM)  # also when only the grid's own pid got it
-        except ProcessLookupError:
-            pass
-    if _PACER is not None:
-        _PACER.release()  # a stopped process acts on its SIGTERM once continued
+    ended = _LIVE.terminate()  # also when only the grid's own pid got the signal
+    print(time.strftime("%H:%M:%S"), f"SIGTERM: ending {', '.join(ended) or 'no run'}, then carrying", flush=True)
     raise SystemExit(128 + signum)
 
 

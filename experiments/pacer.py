@@ -1,4 +1,4 @@
-"""Lockstep for a grid's runs: pause the runs that are ahead so the slowest ones get the cores.
+"""A grid's live runs, and their lockstep: pause the runs that are ahead so the slowest ones get the cores.
 
 A grid compares its runs at equal budgets (the learning curve of a game grid reads every run at
 each million steps). Runs that share two cores advance at different rates (an IMAP run's kNN
@@ -10,6 +10,10 @@ slowest is within ``lead // 2`` of it; a paused run is stopped again on every lo
 ``pkill -CONT`` meant for a grid paused by hand does not undo the lockstep. Stopped processes keep their memory and state; nothing in
 training reads the wall clock except the logged ``time_s``/``fps`` of the update that spans the
 pause, so a paced run computes exactly what an unpaced one does.
+
+The :class:`Pacer` is also the grid's one registry of its live runs (with ``lead`` 0 it paces
+nothing): :meth:`Pacer.start` registers a run as it is spawned, and :meth:`Pacer.terminate`
+(the grid's SIGTERM) ends them all and lets no run start after it.
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ import os
 import signal
 import subprocess
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -53,6 +58,20 @@ def process_tree(pid: int) -> list[int]:
     return out
 
 
+def stopped(run_dir: Path) -> bool:
+    """Whether a process training ``run_dir`` (one with it as an argument) is stopped (SIGSTOP: by a
+    lockstep, this grid process's or another's, or by hand)."""
+    want = str(run_dir).encode()
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            if want in (proc / "cmdline").read_bytes().split(b"\0") and \
+                    (proc / "stat").read_text().rsplit(")", 1)[1].split()[0] == "T":
+                return True
+        except (OSError, IndexError):
+            pass
+    return False
+
+
 def _signal_tree(pid: int, sig: int) -> None:
     tree = process_tree(pid)
     for p in tree if sig == signal.SIGSTOP else reversed(tree):  # stop the parent first, continue it last
@@ -63,32 +82,57 @@ def _signal_tree(pid: int, sig: int) -> None:
 
 
 class Pacer:
-    """Pauses and continues a grid's live runs so that none runs more than ``lead`` steps ahead."""
+    """The grid's live runs; with ``lead`` ≥ 1 it pauses and continues them so that none runs more
+    than ``lead`` steps ahead (0: no lockstep)."""
 
-    def __init__(self, lead: int):
-        if lead < 1:
-            raise ValueError(f"lockstep lead must be ≥ 1 step, got {lead}")
+    def __init__(self, lead: int = 0):
+        if lead < 0:
+            raise ValueError(f"lockstep lead must be ≥ 0 steps (0: off), got {lead}")
         self.lead = lead
         self._runs: dict[str, tuple[subprocess.Popen, Path]] = {}
         self.paused: set[str] = set()
+        self.stopping = False
         self._lock = threading.Lock()
 
-    def add(self, name: str, proc: subprocess.Popen, run_dir: Path) -> None:
+    def start(self, name: str, run_dir: Path, spawn: Callable[[], subprocess.Popen]) -> subprocess.Popen | None:
+        """Spawn a run and register it, in one step that :meth:`terminate` cannot come between;
+        None (nothing spawned) once the grid is stopping."""
         with self._lock:
+            if self.stopping:
+                return None
+            proc = spawn()
             self._runs[name] = (proc, run_dir)
+            return proc
+
+    def names(self) -> list[str]:
+        with self._lock:
+            return list(self._runs)
 
     def remove(self, name: str) -> None:
-        """A run that ended; continue it first should it have been stopped."""
+        """A run that ended (and was reaped: its pid is not signalled again)."""
         with self._lock:
-            proc, _ = self._runs.pop(name, (None, None))
-            if name in self.paused and proc is not None:
-                _signal_tree(proc.pid, signal.SIGCONT)
+            self._runs.pop(name, None)
             self.paused.discard(name)
+
+    def terminate(self) -> list[str]:
+        """The grid stops: no run starts after this; every live run gets SIGTERM and the paused ones
+        are continued, so that they act on it. Returns the names of the runs it ends."""
+        with self._lock:
+            self.stopping = True
+            for proc, _ in self._runs.values():
+                try:
+                    proc.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+            self._release()
+            return list(self._runs)
 
     def tick(self) -> list[str]:
         """Look at every live run's steps once; pause the leaders, continue the ones caught up.
         Returns what changed, one line per run."""
         changes = []
+        if not self.lead:
+            return changes
         with self._lock:
             live = {n: (p, d) for n, (p, d) in self._runs.items() if p.poll() is None}
             if not live:
@@ -110,10 +154,13 @@ class Pacer:
         return changes
 
     def release(self) -> None:
-        """Continue every paused run (when the grid stops)."""
+        """Continue every paused run."""
         with self._lock:
-            for name in self.paused:
-                proc, _ = self._runs[name]
-                if proc.poll() is None:
-                    _signal_tree(proc.pid, signal.SIGCONT)
-            self.paused.clear()
+            self._release()
+
+    def _release(self) -> None:
+        for name in self.paused:
+            proc, _ = self._runs[name]
+            if proc.poll() is None:
+                _signal_tree(proc.pid, signal.SIGCONT)
+        self.paused.clear()

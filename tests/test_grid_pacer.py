@@ -48,19 +48,21 @@ def test_last_step_reads_the_last_logged_update(tmp_path):
 
 
 def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
-    procs = {n: subprocess.Popen(["bash", "-c", "sleep 60 & wait"]) for n in ("lead", "slow")}
+    procs = {n: subprocess.Popen(["bash", "-c", "sleep 60 & wait", str(tmp_path / n)])  # the run dir as argument
+             for n in ("lead", "slow")}
     try:
         time.sleep(0.3)
         tree = pacer.process_tree(procs["lead"].pid)
         assert len(tree) == 2  # bash and its sleep
         p = pacer.Pacer(lead=1000)
         for n, proc in procs.items():
-            p.add(n, proc, tmp_path / n)
+            p.start(n, tmp_path / n, lambda: proc)
         write_metrics(tmp_path / "lead", [5000])
         write_metrics(tmp_path / "slow", [3000])
         assert p.tick() == ["lead: paused at 5,000 steps, 2,000 ahead of the slowest run"]
         assert p.paused == {"lead"} and [state(q) for q in tree] == ["T", "T"]
         assert state(procs["slow"].pid, "S") != "T"
+        assert pacer.stopped(tmp_path / "lead") and not pacer.stopped(tmp_path / "slow")  # progress.md: "paused"
         write_metrics(tmp_path / "slow", [4400])  # within the lead, not yet within half of it
         for q in tree:
             os.kill(q, signal.SIGCONT)  # continued from outside (a grid paused and continued by hand)
@@ -68,6 +70,7 @@ def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
         write_metrics(tmp_path / "slow", [4600])
         assert p.tick() == ["lead: continued at 5,000 steps, 400 ahead of the slowest run"]
         assert p.paused == set() and all(state(q, "S") != "T" for q in tree)
+        assert not pacer.stopped(tmp_path / "lead")
         write_metrics(tmp_path / "slow", [3000])
         p.tick()
         procs["slow"].kill()  # the slowest run ends: the leader is the only live run and goes on
@@ -76,17 +79,22 @@ def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
         assert p.tick() == ["lead: continued at 5,000 steps, 0 ahead of the slowest run"]
         p.tick()
         write_metrics(tmp_path / "slow", [0])
-        p.add("slow", subprocess.Popen(["sleep", "60"]), tmp_path / "slow")  # a fresh run: the leader waits again
+        p.start("slow", tmp_path / "slow", lambda: subprocess.Popen(["sleep", "60"]))  # a fresh run: the leader waits again
         p.tick()
         assert p.paused == {"lead"}
         p.release()
         assert p.paused == set() and all(state(q, "S") != "T" for q in tree)
+        p.tick()
+        assert p.paused == {"lead"}
+        assert sorted(p.terminate()) == ["lead", "slow"]  # the grid's SIGTERM: the paused run is continued to end
+        assert procs["lead"].wait(timeout=10) == -signal.SIGTERM and p.paused == set()
+        assert p.start("late", tmp_path / "late", lambda: pytest.fail("a run spawned after terminate")) is None
     finally:
         for proc in procs.values():
             proc.kill()
             proc.wait()
     with pytest.raises(ValueError, match="lead must be"):
-        pacer.Pacer(0)
+        pacer.Pacer(-1)
 
 
 def metric_rows(run_dir: Path) -> list[dict]:
@@ -102,8 +110,8 @@ def test_a_paused_run_computes_what_an_unpaused_one_does(tmp_path):
     proc = subprocess.Popen([*cmd, "--run-dir", str(tmp_path / "paced")], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     p = pacer.Pacer(lead=1)
-    p.add("paced", proc, tmp_path / "paced")
-    p.add("slow", subprocess.Popen(["sleep", "120"]), tmp_path / "never")
+    p.start("paced", tmp_path / "paced", lambda: proc)
+    p.start("slow", tmp_path / "never", lambda: subprocess.Popen(["sleep", "120"]))
     pauses = 0
     while proc.poll() is None and pauses < 2:
         if pacer.last_step(tmp_path / "paced") > 256 * (1 + 3 * pauses):
