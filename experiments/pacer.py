@@ -104,10 +104,6 @@ class Pacer:
             self._runs[name] = (proc, run_dir)
             return proc
 
-    def names(self) -> list[str]:
-        with self._lock:
-            return list(self._runs)
-
     def remove(self, name: str) -> None:
         """A run that ended (and was reaped: its pid is not signalled again)."""
         with self._lock:
