@@ -430,6 +430,22 @@ def _batch_asr(grid: str, name: str) -> list[tuple[int, float]]:
     return [(1_000_000 * b + 500_000, v) for b, v in _per_million(rows, "asr") if np.isfinite(v)]
 
 
+def _style(grid: str, name: str) -> tuple[int, str]:
+    """A run's colour (one per method: its name without the ``-s<seed>`` end) and marker (one per seed) in plots."""
+    from svgplot import MARKERS
+
+    def method(n: str) -> str:
+        return n.rsplit("-s", 1)[0]
+
+    def seed(n: str) -> str:
+        return n.rsplit("-s", 1)[-1]
+
+    names = [n for n, _ in GRIDS[grid]]
+    methods = list(dict.fromkeys(method(n) for n in names))
+    seeds = list(dict.fromkeys(seed(n) for n in names))
+    return methods.index(method(name)), MARKERS[seeds.index(seed(name)) % len(MARKERS)]
+
+
 def _write_curve(grid: str, rows: list[dict]) -> None:
     from svgplot import Series, line_plot
 
@@ -457,15 +473,17 @@ def _write_curve(grid: str, rows: list[dict]) -> None:
     (out / ".curve.md.tmp").write_text("\n".join(lines) + "\n")
     (out / ".curve.md.tmp").replace(out / "curve.md")
     series = []
-    for k, (n, _) in enumerate(GRIDS[grid]):  # every run with evaluations or training batches
+    for n, _ in GRIDS[grid]:  # every run with evaluations or training batches: a colour per method, a marker per seed
+        colour, marker = _style(grid, n)
         mine = [r for r in rows if r["name"] == n]
         if mine:
             series.append(Series(f"{n.split('-', 1)[1]} (eval)", [r["step"] for r in mine], [r["asr"] for r in mine],
-                                 [r["asr_ci95"][0] for r in mine], [r["asr_ci95"][1] for r in mine], colour=k))
+                                 [r["asr_ci95"][0] for r in mine], [r["asr_ci95"][1] for r in mine], colour=colour,
+                                 marker=marker))
         batch = _batch_asr(grid, n)
         if batch:
             series.append(Series(f"{n.split('-', 1)[1]} (batch)", [x for x, _ in batch], [y for _, y in batch],
-                                 dashed=True, colour=k))
+                                 dashed=True, colour=colour, marker=marker))
     svg = line_plot(series, title=f"{grid}: attack success rate", xlabel="adversary steps", ylabel="ASR",
                     xmax=max(_steps_asked(a) for _, a in GRIDS[grid]), hlines=((0.43, "43 %: the bar to pass"),))
     (out / ".curve.svg.tmp").write_text(svg)

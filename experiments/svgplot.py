@@ -6,6 +6,20 @@ from dataclasses import dataclass, field
 from html import escape
 
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f")
+MARKERS = ("circle", "square", "triangle", "diamond")
+
+
+def _marker(shape: str, x: float, y: float, colour: str, r: float = 3.5) -> str:
+    """The SVG element of one point of the given shape, centred on (x, y)."""
+    if shape == "circle":
+        return f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{r - 0.5:g}" fill="{colour}"/>'
+    if shape == "square":
+        return f'<rect x="{x - r:.1f}" y="{y - r:.1f}" width="{2 * r:g}" height="{2 * r:g}" fill="{colour}"/>'
+    corners = {"triangle": ((0, -1.2), (1.1, 0.9), (-1.1, 0.9)), "diamond": ((0, -1.3), (1.3, 0), (0, 1.3), (-1.3, 0))}
+    if shape not in corners:
+        raise ValueError(f"unknown marker {shape!r}; choose one of {', '.join(MARKERS)}")
+    pts = " ".join(f"{x + r * dx:.1f},{y + r * dy:.1f}" for dx, dy in corners[shape])
+    return f'<polygon points="{pts}" fill="{colour}"/>'
 
 
 @dataclass
@@ -17,6 +31,7 @@ class Series:
     hi: list[float] = field(default_factory=list)
     dashed: bool = False
     colour: int | None = None  # index into COLOURS (default: the series' own index)
+    marker: str = "circle"  # one of MARKERS: the point's shape, e.g. to tell seeds of one colour apart
 
 
 def nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
@@ -64,9 +79,10 @@ def line_plot(series: list[Series], *, title: str, xlabel: str, ylabel: str, ymi
         for x, y, lo, hi in pts:
             if s.lo:
                 out.append(f'<line x1="{px(x):.1f}" x2="{px(x):.1f}" y1="{py(lo):.1f}" y2="{py(hi):.1f}" stroke="{c}"/>')
-            out.append(f'<circle cx="{px(x):.1f}" cy="{py(y):.1f}" r="3" fill="{c}"/>')
+            out.append(_marker(s.marker, px(x), py(y), c))
         ly = top + 16 + 18 * k
         out.append(f'<line x1="{width - right + 12}" x2="{width - right + 36}" y1="{ly - 4}" y2="{ly - 4}" stroke="{c}" '
-                   f'stroke-width="2"{dash}/><text x="{width - right + 42}" y="{ly}">{escape(s.label)}</text>')
+                   f'stroke-width="2"{dash}/>{_marker(s.marker, width - right + 24, ly - 4, c)}'
+                   f'<text x="{width - right + 42}" y="{ly}">{escape(s.label)}</text>')
     out.append("</svg>")
     return "\n".join(out) + "\n"
