@@ -430,20 +430,22 @@ def _batch_asr(grid: str, name: str) -> list[tuple[int, float]]:
     return [(1_000_000 * b + 500_000, v) for b, v in _per_million(rows, "asr") if np.isfinite(v)]
 
 
-def _style(grid: str, name: str) -> tuple[int, str]:
-    """A run's colour (one per method: its name without the ``-s<seed>`` end) and marker (one per seed) in plots."""
-    from svgplot import MARKERS
+def _method(name: str) -> str:
+    """A run's method: its name without the ``-s<seed>`` end (``ysnp20m-pc-br-s1`` → ``ysnp20m-pc-br``)."""
+    return name.rsplit("-s", 1)[0]
 
-    def method(n: str) -> str:
-        return n.rsplit("-s", 1)[0]
+
+def _style(grid: str, name: str) -> tuple[int, str]:
+    """A run's colour (one per method) and marker (one per seed) in plots."""
+    from svgplot import MARKERS
 
     def seed(n: str) -> str:
         return n.rsplit("-s", 1)[-1]
 
     names = [n for n, _ in GRIDS[grid]]
-    methods = list(dict.fromkeys(method(n) for n in names))
+    methods = list(dict.fromkeys(_method(n) for n in names))
     seeds = list(dict.fromkeys(seed(n) for n in names))
-    return methods.index(method(name)), MARKERS[seeds.index(seed(name)) % len(MARKERS)]
+    return methods.index(_method(name)), MARKERS[seeds.index(seed(name)) % len(MARKERS)]
 
 
 def _write_curve(grid: str, rows: list[dict]) -> None:
@@ -456,19 +458,28 @@ def _write_curve(grid: str, rows: list[dict]) -> None:
     tmp.replace(out / "curve.json")
     names = [n for n, _ in GRIDS[grid] if any(r["name"] == n for r in rows)]
     cell = {(r["name"], r["milestone"]): r for r in rows}
+    methods: dict[str, list[str]] = {}
+    for n, _ in GRIDS[grid]:
+        methods.setdefault(_method(n), []).append(n)
+    seeded = {k: v for k, v in methods.items() if len(v) > 1}  # methods run with several seeds: a mean column each
     lines = [f"# Grid `{grid}`: ASR learning curve", "",
              f"Rebuild: `python experiments/grid.py {grid} --curve`. Each cell: the adversary snapshot first saved at or "
              f"after the milestone (its step in brackets), {rows[0]['episodes'] if rows else 200} deterministic episodes "
              "(episode i reset with seed i, as in the final evaluation), ASR with its Wilson 95 % interval. The last "
              "milestone is the finished run's own evaluation. Plot: `curve.svg` (dashed: training-batch ASR per "
-             "million steps, stochastic adversary).", "",
-             "| milestone | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+             "million steps, stochastic adversary). A method's mean column averages its seeds' ASR where every seed "
+             "has the milestone.", "",
+             "| milestone | " + " | ".join(names + [f"{k} mean" for k in seeded]) + " |",
+             "|---|" + "---|" * (len(names) + len(seeded))]
     for m in sorted({r["milestone"] for r in rows}):
         cells = []
         for n in names:
             r = cell.get((n, m))
             cells.append(f"{100 * r['asr']:.1f} % ({100 * r['asr_ci95'][0]:.0f}–{100 * r['asr_ci95'][1]:.0f}) "
                          f"[{r['step'] / 1e6:.2f}M]" if r else "")
+        for runs in seeded.values():
+            got = [cell[n, m]["asr"] for n in runs if (n, m) in cell]
+            cells.append(f"{100 * np.mean(got):.1f} %" if len(got) == len(runs) else "")
         lines.append(f"| {m / 1e6:g}M | " + " | ".join(cells) + " |")
     (out / ".curve.md.tmp").write_text("\n".join(lines) + "\n")
     (out / ".curve.md.tmp").replace(out / "curve.md")

@@ -1,4 +1,5 @@
-"""experiments/svgplot.py and the grid's plot style: one colour per method, one marker per seed."""
+"""The grid's learning-curve report: curve.md (a mean column per method) and curve.svg (svgplot.py: one colour per
+method, one marker per seed)."""
 import importlib.util
 import sys
 import xml.etree.ElementTree as ET
@@ -45,3 +46,27 @@ def test_grid_runs_share_a_colour_per_method_and_a_marker_per_seed():
                      "ysnp20m-ap-marl-s1": (0, "square"), "ysnp20m-pc-br-s1": (1, "square")}
     dense = {n: grid._style("dense-ppo", n) for n, _ in grid.GRIDS["dense-ppo"]}
     assert len(set(dense.values())) == 16 and dense["ant-pc-s1"] == (7, "square")
+
+
+def test_curve_md_has_a_mean_column_per_seeded_method(tmp_path, monkeypatch):
+    grid = load_grid()
+    monkeypatch.setattr(grid, "ROOT", tmp_path / "experiments")
+    monkeypatch.setattr(grid, "RUNS", tmp_path / "runs")
+    steps = ["--steps", "2000"]
+    monkeypatch.setitem(grid.GRIDS, "m", [(n, steps) for n in ("a-s0", "b-s0", "a-s1", "b-s1", "c-s0")])
+    (tmp_path / "experiments" / "m").mkdir(parents=True)
+
+    def row(name, milestone, asr):
+        return {"name": name, "milestone": milestone, "step": milestone, "episodes": 200, "asr": asr,
+                "asr_ci95": [asr / 2, (1 + asr) / 2]}
+
+    grid._write_curve("m", [row("a-s0", 1000, 0.10), row("a-s1", 1000, 0.30), row("b-s0", 1000, 0.50),
+                            row("a-s0", 2000, 0.40), row("b-s0", 2000, 0.60), row("b-s1", 2000, 0.20),
+                            row("c-s0", 2000, 0.90)])
+    md = (tmp_path / "experiments" / "m" / "curve.md").read_text().splitlines()
+    header = next(line for line in md if line.startswith("| milestone"))
+    assert header == "| milestone | a-s0 | b-s0 | a-s1 | b-s1 | c-s0 | a mean | b mean |"  # c has one seed: no mean
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in md if line.startswith("| 0.00")]
+    cells = {c[0]: c[1:] for c in rows}
+    assert cells["0.001M"][-2:] == ["20.0 %", ""]  # b-s1 lacks 1M: no mean for b there
+    assert cells["0.002M"][-2:] == ["", "40.0 %"]  # a-s1 lacks 2M
