@@ -52,7 +52,7 @@ from imap_rl.trainer import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))  # svgplot and pacer, beside this script, also when the grid is imported (tests)
-from pacer import Pacer, stopped  # noqa: E402
+from pacer import Pacer, run_state  # noqa: E402
 
 _LIVE = Pacer()
 """The runs this grid process is training now, and their lockstep (``--lockstep`` sets its lead);
@@ -349,7 +349,7 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         step = int(f(rows[-1], "step"))
         left = (total - step) / rate / 3600 if rate > 0 else float("nan")
         state = "carried" if src != run_dir else \
-            "paused" if stopped(run_dir) else "running here"
+            {"paused": "paused", "running": "running here"}.get(run_state(run_dir), "stopped here")
         lines.append(f"| {name} | {state} | {step:,} / {total:,} | "
                      f"{rows[-1]['update']} | {fmt(_episode_mean(recent, key))} (last {len(recent)} updates) | {curve} | "
                      f"{float(rows[-1]['tau']):.3g} | {left:.1f} ({rate:.0f} steps/s) |")

@@ -58,18 +58,24 @@ def process_tree(pid: int) -> list[int]:
     return out
 
 
-def stopped(run_dir: Path) -> bool:
-    """Whether a process training ``run_dir`` (one with it as an argument) is stopped (SIGSTOP: by a
-    lockstep, this grid process's or another's, or by hand)."""
-    want = str(run_dir).encode()
+def run_state(run_dir: Path) -> str | None:
+    """``"paused"`` if a process training ``run_dir`` (one with it as an argument) is stopped (SIGSTOP: by a
+    lockstep, this grid process's or another's, or by hand), ``"running"`` if one lives, else None."""
+    want, found = str(run_dir).encode(), None
     for proc in Path("/proc").glob("[0-9]*"):
         try:
-            if want in (proc / "cmdline").read_bytes().split(b"\0") and \
-                    (proc / "stat").read_text().rsplit(")", 1)[1].split()[0] == "T":
-                return True
+            if want in (proc / "cmdline").read_bytes().split(b"\0"):
+                if (proc / "stat").read_text().rsplit(")", 1)[1].split()[0] == "T":
+                    return "paused"
+                found = "running"
         except (OSError, IndexError):
             pass
-    return False
+    return found
+
+
+def stopped(run_dir: Path) -> bool:
+    """Whether a process training ``run_dir`` is stopped (see ``run_state``)."""
+    return run_state(run_dir) == "paused"
 
 
 def _signal_tree(pid: int, sig: int) -> None:

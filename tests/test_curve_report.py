@@ -70,3 +70,32 @@ def test_curve_md_has_a_mean_column_per_seeded_method(tmp_path, monkeypatch):
     cells = {c[0]: c[1:] for c in rows}
     assert cells["0.001M"][-2:] == ["20.0 %", ""]  # b-s1 lacks 1M: no mean for b there
     assert cells["0.002M"][-2:] == ["", "40.0 %"]  # a-s1 lacks 2M
+
+
+def test_progress_md_tells_a_running_run_from_a_stopped_one(tmp_path, monkeypatch):
+    import subprocess
+    import time
+
+    grid = load_grid()
+    monkeypatch.setattr(grid, "ROOT", tmp_path / "experiments")
+    monkeypatch.setattr(grid, "RUNS", tmp_path / "runs")
+    monkeypatch.setitem(grid.GRIDS, "p", [("a-s0", ["--steps", "20000"])])
+    (tmp_path / "experiments" / "p").mkdir(parents=True)
+    run_dir = tmp_path / "runs" / "p" / "a-s0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "metrics.csv").write_text("update,step,fps,asr,victim_return,episodes,tau\n1,8192,300,0.25,0,4,1\n")
+
+    def state():
+        grid.progress("p")
+        line = next(x for x in (tmp_path / "experiments" / "p" / "progress.md").read_text().splitlines()
+                    if x.startswith("| a-s0"))
+        return line.split("|")[2].strip()
+
+    assert state() == "stopped here"  # its run directory is here, but nothing trains it (the grid was stopped)
+    proc = subprocess.Popen(["bash", "-c", "sleep 30 & wait", str(run_dir)])  # the run dir as argument
+    try:
+        time.sleep(0.2)
+        assert state() == "running here"
+    finally:
+        proc.kill()
+        proc.wait()

@@ -63,6 +63,7 @@ def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
         assert p.paused == {"lead"} and [state(q) for q in tree] == ["T", "T"]
         assert state(procs["slow"].pid, "S") != "T"
         assert pacer.stopped(tmp_path / "lead") and not pacer.stopped(tmp_path / "slow")  # progress.md: "paused"
+        assert pacer.run_state(tmp_path / "slow") == "running" and pacer.run_state(tmp_path / "none") is None
         write_metrics(tmp_path / "slow", [4400])  # within the lead, not yet within half of it
         for q in tree:
             os.kill(q, signal.SIGCONT)  # continued from outside (a grid paused and continued by hand)
