@@ -430,22 +430,27 @@ def _batch_asr(grid: str, name: str) -> list[tuple[int, float]]:
     return [(1_000_000 * b + 500_000, v) for b, v in _per_million(rows, "asr") if np.isfinite(v)]
 
 
-def _method(name: str) -> str:
-    """A run's method: its name without the ``-s<seed>`` end (``ysnp20m-pc-br-s1`` → ``ysnp20m-pc-br``)."""
-    return name.rsplit("-s", 1)[0]
+def _method_seed(name: str) -> tuple[str, str]:
+    """A run's method and seed, from its name's ``-s<seed>`` end (``ysnp20m-pc-br-s1`` → ``ysnp20m-pc-br``, ``1``)."""
+    parts = name.rsplit("-s", 1)
+    return parts[0], parts[-1]
+
+
+def _methods(grid: str) -> dict[str, list[str]]:
+    """The grid's methods, in its order, each with its runs (one per seed)."""
+    out: dict[str, list[str]] = {}
+    for n, _ in GRIDS[grid]:
+        out.setdefault(_method_seed(n)[0], []).append(n)
+    return out
 
 
 def _style(grid: str, name: str) -> tuple[int, str]:
     """A run's colour (one per method) and marker (one per seed) in plots."""
     from svgplot import MARKERS
 
-    def seed(n: str) -> str:
-        return n.rsplit("-s", 1)[-1]
-
-    names = [n for n, _ in GRIDS[grid]]
-    methods = list(dict.fromkeys(_method(n) for n in names))
-    seeds = list(dict.fromkeys(seed(n) for n in names))
-    return methods.index(_method(name)), MARKERS[seeds.index(seed(name)) % len(MARKERS)]
+    method, seed = _method_seed(name)
+    seeds = list(dict.fromkeys(_method_seed(n)[1] for n, _ in GRIDS[grid]))
+    return list(_methods(grid)).index(method), MARKERS[seeds.index(seed) % len(MARKERS)]
 
 
 def _write_curve(grid: str, rows: list[dict]) -> None:
@@ -458,10 +463,7 @@ def _write_curve(grid: str, rows: list[dict]) -> None:
     tmp.replace(out / "curve.json")
     names = [n for n, _ in GRIDS[grid] if any(r["name"] == n for r in rows)]
     cell = {(r["name"], r["milestone"]): r for r in rows}
-    methods: dict[str, list[str]] = {}
-    for n, _ in GRIDS[grid]:
-        methods.setdefault(_method(n), []).append(n)
-    seeded = {k: v for k, v in methods.items() if len(v) > 1}  # methods run with several seeds: a mean column each
+    seeded = {k: v for k, v in _methods(grid).items() if len(v) > 1}  # methods run with several seeds: a mean each
     lines = [f"# Grid `{grid}`: ASR learning curve", "",
              f"Rebuild: `python experiments/grid.py {grid} --curve`. Each cell: the adversary snapshot first saved at or "
              f"after the milestone (its step in brackets), {rows[0]['episodes'] if rows else 200} deterministic episodes "

@@ -73,11 +73,6 @@ def run_state(run_dir: Path) -> str | None:
     return found
 
 
-def stopped(run_dir: Path) -> bool:
-    """Whether a process training ``run_dir`` is stopped (see ``run_state``)."""
-    return run_state(run_dir) == "paused"
-
-
 def _signal_tree(pid: int, sig: int) -> None:
     tree = process_tree(pid)
     for p in tree if sig == signal.SIGSTOP else reversed(tree):  # stop the parent first, continue it last

@@ -62,7 +62,7 @@ def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
         assert p.tick() == ["lead: paused at 5,000 steps, 2,000 ahead of the slowest run"]
         assert p.paused == {"lead"} and [state(q) for q in tree] == ["T", "T"]
         assert state(procs["slow"].pid, "S") != "T"
-        assert pacer.stopped(tmp_path / "lead") and not pacer.stopped(tmp_path / "slow")  # progress.md: "paused"
+        assert pacer.run_state(tmp_path / "lead") == "paused"  # progress.md: "paused"
         assert pacer.run_state(tmp_path / "slow") == "running" and pacer.run_state(tmp_path / "none") is None
         write_metrics(tmp_path / "slow", [4400])  # within the lead, not yet within half of it
         for q in tree:
@@ -71,7 +71,7 @@ def test_pacer_pauses_the_leader_with_its_children_and_continues_it(tmp_path):
         write_metrics(tmp_path / "slow", [4600])
         assert p.tick() == ["lead: continued at 5,000 steps, 400 ahead of the slowest run"]
         assert p.paused == set() and all(state(q, "S") != "T" for q in tree)
-        assert not pacer.stopped(tmp_path / "lead")
+        assert pacer.run_state(tmp_path / "lead") == "running"
         write_metrics(tmp_path / "slow", [3000])
         p.tick()
         procs["slow"].kill()  # the slowest run ends: the leader is the only live run and goes on
