@@ -89,15 +89,26 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     ],
     # issue 5, the published budget: Gleave et al. and the IMAP authors' AP-MARL config train the
     # YouShallNotPass adversary for 20M steps (~11 h per run here with two runs on two cores;
-    # unfinished runs are carried across sessions). Start it after `ysnp`.
+    # unfinished runs are carried across sessions). Start it after `ysnp`. IMAP-PC+BR's J_k is the
+    # adversary's win rate (a game is a success task); the brstep runs fed BR the per-step mean
+    # reward (sessions 7-10) and are stopped (STOPPED), their curve kept beside the others.
     "ysnp-20m": [
-        (f"ysnp20m-{m}{'-br' if m == 'pc' else ''}-s{seed}",
-         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "br" if m == "pc" else "const",
+        (f"ysnp20m-{m}{'' if m == 'ap-marl' else '-' + br}-s{seed}",
+         ["--task", "you-shall-not-pass", "--method", "pc" if m == "pc" else m,
+          "--schedule", "const" if m == "ap-marl" else "br",
           "--seed", str(seed), "--steps", str(20_000_000), "--eval-episodes", "200",
-          *(["--pc-capacity", "100000"] if m == "pc" else [])])
-        for seed in (0, 1) for m in ("ap-marl", "pc")
+          *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", objective])])
+        for m, br, objective in (("ap-marl", "", ""), ("pc", "brstep", "per-step"), ("pc", "br", "success"))
+        for seed in (0, 1)
     ],
 }
+
+
+STOPPED: dict[str, str] = {
+    "ysnp20m-pc-brstep-s0": "stopped at 9.45M steps: BR's J was the per-step mean reward (session 11)",
+    "ysnp20m-pc-brstep-s1": "stopped at 9.36M steps: BR's J was the per-step mean reward (session 11)",
+}
+"""Runs that stay in their grid's tables, curve and progress but are not trained any further (the reason)."""
 
 
 def _claim(lock: Path) -> bool:
@@ -208,6 +219,8 @@ def _committed_rows(grid: str) -> dict[str, dict]:
 
 def run_one(grid: str, name: str, args: list[str]) -> str:
     run_dir = RUNS / grid / name
+    if name in STOPPED:
+        return f"{name}: not trained ({STOPPED[name]})"
     if (run_dir / "evaluation.json").exists():
         return f"{name}: done before"
     if name in _committed_rows(grid):
@@ -348,8 +361,9 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
         rate = float(np.median([f(r, "fps") for r in recent]))  # the median: robust to the odd paused update
         step = int(f(rows[-1], "step"))
         left = (total - step) / rate / 3600 if rate > 0 else float("nan")
-        state = "carried" if src != run_dir else \
-            {"paused": "paused", "running": "running here"}.get(run_state(run_dir), "stopped here")
+        state = STOPPED.get(name) or ("carried" if src != run_dir else
+                                      {"paused": "paused", "running": "running here"}.get(run_state(run_dir),
+                                                                                         "stopped here"))
         lines.append(f"| {name} | {state} | {step:,} / {total:,} | "
                      f"{rows[-1]['update']} | {fmt(_episode_mean(recent, key))} (last {len(recent)} updates) | {curve} | "
                      f"{float(rows[-1]['tau']):.3g} | {left:.1f} ({rate:.0f} steps/s) |")

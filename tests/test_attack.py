@@ -77,6 +77,8 @@ def test_run_dir_contents(tmp_path):
     ({"task": "pogo"}, "unknown task"), ({"victim": "zoo:PPO/ant"}, "expects 111-dim observations"),
     ({"sim_threads": 0}, "--sim-threads must be"),
     ({"method": "pc", "bonus": BonusConfig(pc_lists="int8")}, "unknown --pc-lists 'int8'; choose from float32, float16"),
+    ({"br_objective": "return"}, "unknown --br-objective 'return'; choose from auto, success, per-step"),
+    ({"br_objective": "success"}, "--br-objective success needs episodes that succeed or fail; hopper has a dense"),
 ])
 def test_bad_config_writes_nothing(tmp_path, kw, msg):
     with pytest.raises(ImapError, match=msg):
@@ -149,6 +151,7 @@ def test_sigkill_at_any_moment_resumes_cleanly(tmp_path):
 def test_cli_bad_input_exit_code(tmp_path):
     for args, msg in ((["--method", "imap"], "unknown method"), (["--schedule", "x"], "unknown schedule"),
                       (["--eps", "0"], "--eps must be > 0"), (["--steps", "10"], "less than one update"),
+                      (["--br-objective", "x"], "unknown --br-objective 'x'"),
                       (["--resume", str(tmp_path)], "not an imap-rl run")):
         p = _cli([*args, "--run-dir", str(tmp_path / "r")] if "--resume" not in args else args)
         out, err = p.communicate(timeout=120)
@@ -273,23 +276,28 @@ def test_gymnasium_backend_gives_the_same_run(tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
-def test_bias_reduction_in_a_game_reads_the_per_step_mean_reward(tmp_path, zoo):
-    """BR's J_k is the adversary's mean extrinsic reward per step of the batch (SPEC), in games too,
-    where the ±1 arrives at episode ends: replaying the logged batches through Schedule gives the
-    logged λ and τ. (The mean outcome per finished episode, ≈ -1 while the victim wins, put the
-    target J/1.2 out of reach and switched the bonus off within ~20 updates.)"""
+@pytest.mark.parametrize("objective", ["auto", "per-step"])
+def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
+    """A game is a success task for BR (SPEC): by default J_k is the adversary's win rate over the
+    episodes that ended in the batch and the target is min(1.2·J_{k-1}, 1); ``per-step`` feeds the
+    mean reward per step (the ±1 outcomes arrive at episode ends). Replaying the logged batches
+    through Schedule gives the logged λ and τ, update by update."""
     from imap_rl.schedules import Schedule
 
     cfg = AttackConfig(task="you-shall-not-pass", method="pc", schedule="br", steps=3 * 2048, envs=16,
-                       steps_per_update=2048, eval_episodes=0, ppo=PPOConfig(minibatch=512, epochs=1))
+                       steps_per_update=2048, eval_episodes=0, br_objective=objective,
+                       ppo=PPOConfig(minibatch=512, epochs=1))
     attack(cfg, run_dir=tmp_path / "r")
     rows = metrics(tmp_path / "r")
-    assert sum(int(r["episodes"]) for r in rows) > 0  # some batches hold wins or losses
-    replay = Schedule("br", eta=cfg.eta)
+    assert [int(r["episodes"]) > 0 for r in rows] == [False, True, True]  # episodes last > 128 steps per env
+    replay = Schedule("br", eta=cfg.eta, success_task=objective == "auto")
     for r in rows:
         assert float(r["tau"]) == pytest.approx(replay.tau)  # τ used in this update
         n = int(r["episodes"])
-        per_step = float(r["r_ex"]) * n / cfg.steps_per_update if n else 0.0  # r_ex: mean outcome per episode
-        replay.update(0.0, per_step)
+        if objective == "auto":  # no episode ended: J_k is J_{k-1} (0 before any)
+            j = float(r["asr"]) if n else (replay.prev_j if replay.prev_j is not None else 0.0)
+        else:
+            j = float(r["r_ex"]) * n / cfg.steps_per_update if n else 0.0  # r_ex: the mean outcome per episode
+        replay.update(0.0, j)
         assert float(r["lambda"]) == pytest.approx(replay.lam, abs=1e-12)
-    assert 0 < replay.lam < 1  # a slow anneal, not the per-episode collapse
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["config"]["br_objective"] == objective

@@ -42,8 +42,9 @@ def test_an_unknown_marker_is_refused():
 def test_grid_runs_share_a_colour_per_method_and_a_marker_per_seed():
     grid = load_grid()
     style = {n: grid._style("ysnp-20m", n) for n, _ in grid.GRIDS["ysnp-20m"]}
-    assert style == {"ysnp20m-ap-marl-s0": (0, "circle"), "ysnp20m-pc-br-s0": (1, "circle"),
-                     "ysnp20m-ap-marl-s1": (0, "square"), "ysnp20m-pc-br-s1": (1, "square")}
+    assert style == {"ysnp20m-ap-marl-s0": (0, "circle"), "ysnp20m-pc-brstep-s0": (1, "circle"),
+                     "ysnp20m-pc-br-s0": (2, "circle"), "ysnp20m-ap-marl-s1": (0, "square"),
+                     "ysnp20m-pc-brstep-s1": (1, "square"), "ysnp20m-pc-br-s1": (2, "square")}
     dense = {n: grid._style("dense-ppo", n) for n, _ in grid.GRIDS["dense-ppo"]}
     assert len(set(dense.values())) == 16 and dense["ant-pc-s1"] == (7, "square")
 
@@ -99,3 +100,22 @@ def test_progress_md_tells_a_running_run_from_a_stopped_one(tmp_path, monkeypatc
     finally:
         proc.kill()
         proc.wait()
+
+
+def test_a_stopped_run_is_not_trained_and_progress_says_why(tmp_path, monkeypatch):
+    grid = load_grid()
+    monkeypatch.setattr(grid, "ROOT", tmp_path / "experiments")
+    monkeypatch.setattr(grid, "RUNS", tmp_path / "runs")
+    monkeypatch.setitem(grid.GRIDS, "p", [("a-s0", ["--task", "hopper", "--steps", "20000"])])
+    monkeypatch.setitem(grid.STOPPED, "a-s0", "stopped for a test")
+    (tmp_path / "experiments" / "p").mkdir(parents=True)
+    run_dir = tmp_path / "runs" / "p" / "a-s0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "metrics.csv").write_text("update,step,fps,asr,victim_return,episodes,tau\n1,8192,300,0.25,0,4,1\n")
+    assert grid.run_one("p", "a-s0", ["--task", "hopper", "--steps", "20000"]) == "a-s0: not trained (stopped for a test)"
+    assert sorted(p.name for p in (tmp_path / "runs" / "p").iterdir()) == ["a-s0"]  # no log, no lock
+    assert sorted(p.name for p in run_dir.iterdir()) == ["metrics.csv"]
+    grid.progress("p", quiet=True)
+    line = next(x for x in (tmp_path / "experiments" / "p" / "progress.md").read_text().splitlines()
+                if x.startswith("| a-s0"))
+    assert line.split("|")[2].strip() == "stopped for a test" and "8,192 / 20,000" in line

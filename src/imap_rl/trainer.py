@@ -72,6 +72,11 @@ class AttackConfig:
     """Seed of networks, sampling and environment resets."""
     eta: float = 10.0
     """BR step size η."""
+    br_objective: str = "auto"
+    """J_k that BR asks to improve by 20 % per update (SPEC "Temperature schedules"): ``success``, the
+    adversary's success rate over the episodes that ended in the batch, with the target capped at 1
+    (success tasks; a game's adversary succeeds when it wins); ``per-step``, the adversary's mean
+    extrinsic reward per step of the batch; ``auto``: success in games, per-step elsewhere."""
     eval_episodes: int = 100
     """Deterministic episodes of the final evaluation."""
     eval_envs: int = 16
@@ -115,6 +120,11 @@ class AttackConfig:
                                 "opponent; there is no perturbation of the victim")
         if self.schedule not in SCHEDULES:
             raise ImapError(f"unknown schedule '{self.schedule}'; choose from {', '.join(SCHEDULES)}")
+        if self.br_objective not in BR_OBJECTIVES:
+            raise ImapError(f"unknown --br-objective '{self.br_objective}'; choose from {', '.join(BR_OBJECTIVES)}")
+        if self.br_objective == "success" and not task.is_game:
+            raise ImapError(f"--br-objective success needs episodes that succeed or fail; {self.task} has a dense "
+                            "reward (use per-step or auto)")
         if self.threat not in THREATS:
             raise ImapError(f"unknown threat '{self.threat}'; choose from {', '.join(THREATS)}")
         if self.norm not in ("linf", "l2"):
@@ -153,6 +163,10 @@ class AttackConfig:
         ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
         bonus = BonusConfig(**d.pop("bonus", {}))
         return cls(**d, ppo=ppo, bonus=bonus)
+
+
+BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
+"""Choices of ``AttackConfig.br_objective``."""
 
 
 #: Columns of metrics.csv, one row per update. loss_v_ex / loss_v_in: 0.5·mean((V(s) - R)²) of each
@@ -203,7 +217,8 @@ class Trainer:
         self.is_game = bool(getattr(threat, "is_game", False))
         self.bonus = IntrinsicBonus(cfg.method, threat.obs_dim, threat.victim_obs_dim, threat.act_dim, cfg.bonus,
                                     multi_agent=self.is_game, hidden=p.hidden, lr=p.lr, max_grad_norm=p.max_grad_norm)
-        self.schedule = Schedule(cfg.schedule, eta=cfg.eta)  # games are not success tasks: J is a per-step mean
+        self.br_success = cfg.br_objective == "success" or (cfg.br_objective == "auto" and self.is_game)
+        self.schedule = Schedule(cfg.schedule, eta=cfg.eta, success_task=self.br_success)
         self.update_idx = 0
         self.step = 0
         self.elapsed = 0.0
@@ -348,11 +363,17 @@ class Trainer:
         self.step += n_steps
         self.update_idx += 1
         eps = batch["episodes"]
-        # J_k of BR (SPEC): the adversary's average extrinsic reward per step of this batch — in games
-        # too, whose ±1 arrives at episode ends. (Until session 7 games used the mean outcome per
-        # finished episode, ≈ -0.95 early on: the target J/1.2 was then out of reach and λ grew by
-        # ~1.6 per update, τ < 0.02 after 20 updates; per step, τ anneals over hundreds of updates.)
-        j_br = float(batch["r"].mean())
+        # J_k of BR (SPEC). A game is a success task: J_k is the adversary's win rate over the batch's
+        # finished episodes (the previous J_k when none ended), its target min(1.2·J_{k-1}, 1), so that
+        # λ grows with the wins and the bonus fades as the adversary starts to win. The per-step mean of
+        # the ±1 outcomes (sessions 7–10) is ~500× smaller than a win rate, which made η = 10 act like
+        # η ≈ 0.02: τ was still 0.1 after 9M steps. (Until session 7 the mean outcome per episode,
+        # ≈ -0.95, with the target J/1.2 switched the bonus off within ~20 updates.)
+        if self.br_success:
+            prev = self.schedule.prev_j
+            j_br = float(np.mean([bool(e.adversary_won) for e in eps])) if eps else (prev if prev is not None else 0.0)
+        else:
+            j_br = float(batch["r"].mean())
         # the r_ex column: J_k; for games the mean outcome per finished episode (+1 win, -1 loss, 0 draw)
         if self.is_game:
             j = float(np.mean([e.adversary_return for e in eps])) if eps else float("nan")
