@@ -105,8 +105,8 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
 
 
 STOPPED: dict[str, str] = {
-    "ysnp20m-pc-brstep-s0": "stopped at 9.45M steps: BR's J was the per-step mean reward (session 11)",
-    "ysnp20m-pc-brstep-s1": "stopped at 9.36M steps: BR's J was the per-step mean reward (session 11)",
+    "ysnp20m-pc-brstep-s0": "stopped in session 11: BR's J was the per-step mean reward",
+    "ysnp20m-pc-brstep-s1": "stopped in session 11: BR's J was the per-step mean reward",
 }
 """Runs that stay in their grid's tables, curve and progress but are not trained any further (the reason)."""
 
