@@ -366,8 +366,8 @@ class Trainer:
         # J_k of BR (SPEC). A game is a success task: J_k is the adversary's win rate over the batch's
         # finished episodes (the previous J_k when none ended), its target min(1.2·J_{k-1}, 1), so that
         # λ grows with the wins and the bonus fades as the adversary starts to win. The per-step mean of
-        # the ±1 outcomes (sessions 7–10) is ~500× smaller than a win rate, which made η = 10 act like
-        # η ≈ 0.02: τ was still 0.1 after 9M steps. (Until session 7 the mean outcome per episode,
+        # the ±1 outcomes (sessions 7–10) moves ~70× less than a win rate (2·episodes/steps per batch),
+        # which made η = 10 act like η ≈ 0.14: τ was still 0.1 after 9M steps. (Until session 7 the mean outcome per episode,
         # ≈ -0.95, with the target J/1.2 switched the bonus off within ~20 updates.)
         if self.br_success:
             prev = self.schedule.prev_j
