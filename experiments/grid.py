@@ -94,8 +94,7 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # reward (sessions 7-10) and are stopped (STOPPED), their curve kept beside the others.
     "ysnp-20m": [
         (f"ysnp20m-{m}{'' if m == 'ap-marl' else '-' + br}-s{seed}",
-         ["--task", "you-shall-not-pass", "--method", "pc" if m == "pc" else m,
-          "--schedule", "const" if m == "ap-marl" else "br",
+         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "const" if m == "ap-marl" else "br",
           "--seed", str(seed), "--steps", str(20_000_000), "--eval-episodes", "200",
           *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", objective])])
         for m, br, objective in (("ap-marl", "", ""), ("pc", "brstep", "per-step"), ("pc", "br", "success"))

@@ -73,25 +73,31 @@ def test_curve_md_has_a_mean_column_per_seeded_method(tmp_path, monkeypatch):
     assert cells["0.002M"][-2:] == ["", "40.0 %"]  # a-s1 lacks 2M
 
 
-def test_progress_md_tells_a_running_run_from_a_stopped_one(tmp_path, monkeypatch):
-    import subprocess
-    import time
-
+def one_run_grid(tmp_path, monkeypatch, args):
+    """Grid "p" with one run "a-s0" (one update logged in its run directory): the grid module, the run
+    directory, and a reader of the run's state cell in a freshly written progress.md."""
     grid = load_grid()
     monkeypatch.setattr(grid, "ROOT", tmp_path / "experiments")
     monkeypatch.setattr(grid, "RUNS", tmp_path / "runs")
-    monkeypatch.setitem(grid.GRIDS, "p", [("a-s0", ["--steps", "20000"])])
+    monkeypatch.setitem(grid.GRIDS, "p", [("a-s0", args)])
     (tmp_path / "experiments" / "p").mkdir(parents=True)
     run_dir = tmp_path / "runs" / "p" / "a-s0"
     run_dir.mkdir(parents=True)
     (run_dir / "metrics.csv").write_text("update,step,fps,asr,victim_return,episodes,tau\n1,8192,300,0.25,0,4,1\n")
 
-    def state():
-        grid.progress("p")
-        line = next(x for x in (tmp_path / "experiments" / "p" / "progress.md").read_text().splitlines()
+    def row():
+        grid.progress("p", quiet=True)
+        return next(x for x in (tmp_path / "experiments" / "p" / "progress.md").read_text().splitlines()
                     if x.startswith("| a-s0"))
-        return line.split("|")[2].strip()
 
+    return grid, run_dir, lambda: row().split("|")[2].strip(), row
+
+
+def test_progress_md_tells_a_running_run_from_a_stopped_one(tmp_path, monkeypatch):
+    import subprocess
+    import time
+
+    grid, run_dir, state, _ = one_run_grid(tmp_path, monkeypatch, ["--steps", "20000"])
     assert state() == "stopped here"  # its run directory is here, but nothing trains it (the grid was stopped)
     proc = subprocess.Popen(["bash", "-c", "sleep 30 & wait", str(run_dir)])  # the run dir as argument
     try:
@@ -103,19 +109,10 @@ def test_progress_md_tells_a_running_run_from_a_stopped_one(tmp_path, monkeypatc
 
 
 def test_a_stopped_run_is_not_trained_and_progress_says_why(tmp_path, monkeypatch):
-    grid = load_grid()
-    monkeypatch.setattr(grid, "ROOT", tmp_path / "experiments")
-    monkeypatch.setattr(grid, "RUNS", tmp_path / "runs")
-    monkeypatch.setitem(grid.GRIDS, "p", [("a-s0", ["--task", "hopper", "--steps", "20000"])])
+    args = ["--task", "hopper", "--steps", "20000"]
+    grid, run_dir, state, row = one_run_grid(tmp_path, monkeypatch, args)
     monkeypatch.setitem(grid.STOPPED, "a-s0", "stopped for a test")
-    (tmp_path / "experiments" / "p").mkdir(parents=True)
-    run_dir = tmp_path / "runs" / "p" / "a-s0"
-    run_dir.mkdir(parents=True)
-    (run_dir / "metrics.csv").write_text("update,step,fps,asr,victim_return,episodes,tau\n1,8192,300,0.25,0,4,1\n")
-    assert grid.run_one("p", "a-s0", ["--task", "hopper", "--steps", "20000"]) == "a-s0: not trained (stopped for a test)"
+    assert grid.run_one("p", "a-s0", args) == "a-s0: not trained (stopped for a test)"
     assert sorted(p.name for p in (tmp_path / "runs" / "p").iterdir()) == ["a-s0"]  # no log, no lock
     assert sorted(p.name for p in run_dir.iterdir()) == ["metrics.csv"]
-    grid.progress("p", quiet=True)
-    line = next(x for x in (tmp_path / "experiments" / "p" / "progress.md").read_text().splitlines()
-                if x.startswith("| a-s0"))
-    assert line.split("|")[2].strip() == "stopped for a test" and "8,192 / 20,000" in line
+    assert state() == "stopped for a test" and "8,192 / 20,000" in row()

@@ -363,28 +363,27 @@ class Trainer:
         self.step += n_steps
         self.update_idx += 1
         eps = batch["episodes"]
+        nan = float("nan")
+        asr = float(np.mean([bool(e.adversary_won) for e in eps])) if eps and self.is_game else nan
         # J_k of BR (SPEC). A game is a success task: J_k is the adversary's win rate over the batch's
         # finished episodes (the previous J_k when none ended), its target min(1.2·J_{k-1}, 1), so that
         # λ grows with the wins and the bonus fades as the adversary starts to win. The per-step mean of
         # the ±1 outcomes (sessions 7–10) moves ~70× less than a win rate (2·episodes/steps per batch),
-        # which made η = 10 act like η ≈ 0.14: τ was still 0.1 after 9M steps. (Until session 7 the mean outcome per episode,
-        # ≈ -0.95, with the target J/1.2 switched the bonus off within ~20 updates.)
+        # which made η = 10 act like η ≈ 0.14: τ was still 0.1 after 9M steps. (Until session 7 the
+        # mean outcome per episode, ≈ -0.95, with the target J/1.2 switched the bonus off within ~20 updates.)
         if self.br_success:
-            prev = self.schedule.prev_j
-            j_br = float(np.mean([bool(e.adversary_won) for e in eps])) if eps else (prev if prev is not None else 0.0)
+            j_br = asr if eps else (self.schedule.prev_j or 0.0)
         else:
             j_br = float(batch["r"].mean())
         # the r_ex column: J_k; for games the mean outcome per finished episode (+1 win, -1 loss, 0 draw)
         if self.is_game:
-            j = float(np.mean([e.adversary_return for e in eps])) if eps else float("nan")
+            j = float(np.mean([e.adversary_return for e in eps])) if eps else nan
         else:
             j = j_br
         tau_used = self.schedule.tau if self.bonus.active else 0.0
         self.schedule.update(self.step / self.cfg.steps, j_br)
         self.elapsed += t3 - t0
         self.recent_returns.extend(e.victim_return for e in eps)
-        nan = float("nan")
-        asr = float(np.mean([bool(e.adversary_won) for e in eps])) if eps and self.is_game else nan
         return {"update": self.update_idx, "step": self.step, "time_s": self.elapsed, "fps": n_steps / (t3 - t0),
                 "asr": asr,
                 "victim_return": float(np.mean([e.victim_return for e in eps])) if eps else nan,
