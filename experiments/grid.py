@@ -100,6 +100,20 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
         for m, br, objective in (("ap-marl", "", ""), ("pc", "brstep", "per-step"), ("pc", "br", "success"))
         for seed in (0, 1)
     ],
+    # issue 5 with the PPO settings the paper's game results were trained with: the IMAP authors'
+    # APRLCollectorConf (c=aprl) and Gleave et al.'s PAPER_HYPERPARAMS both use 8 environments,
+    # 16384 steps per update, 4 minibatches (4096) and 4 epochs (16 gradient steps per 16384 samples;
+    # SPEC's single-agent defaults take 80). Everything else as in ysnp-20m (win-rate BR, PC cap 1e5).
+    # Snapshots every 5 updates (81,920 steps), so each 1M milestone is read within 82k steps of it.
+    "ysnp-aprl": [
+        (f"ysnpaprl-{m}{'' if m == 'ap-marl' else '-br'}-s{seed}",
+         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "const" if m == "ap-marl" else "br",
+          "--seed", str(seed), "--steps", str(20_000_000), "--eval-episodes", "200",
+          "--envs", "8", "--steps-per-update", "16384", "--minibatch", "4096", "--epochs", "4",
+          "--snapshot-every", "5",
+          *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", "success"])])
+        for m in ("ap-marl", "pc") for seed in (0, 1)
+    ],
 }
 
 
