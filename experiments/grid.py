@@ -62,6 +62,13 @@ PACE_EVERY_S = 30.0
 RUNS = ROOT.parent / "runs" / "experiments"
 STEPS = 2_000_000
 
+def _ysnp(method: str, seed: int, steps: int, *extra: str) -> list[str]:
+    """``imap-rl attack`` arguments of a YouShallNotPass grid run: AP-MARL (const schedule) or IMAP-PC+BR,
+    200-episode evaluation, then ``extra``."""
+    return ["--task", "you-shall-not-pass", "--method", method, "--schedule", "const" if method == "ap-marl" else "br",
+            "--seed", str(seed), "--steps", str(steps), "--eval-episodes", "200", *extra]
+
+
 GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # issue 3: the four zoo PPO victims, SA-RL vs IMAP-PC, 2 seeds, 2M steps
     "dense-ppo": [
@@ -82,9 +89,7 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # choices: 1e4 … 3e6): two 380-dim histories of 1e6 states cost ~35 s per update on 2 cores
     "ysnp": [
         (f"ysnp-{m}{'-br' if m == 'pc' else ''}-s{seed}",
-         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "br" if m == "pc" else "const",
-          "--seed", str(seed), "--steps", str(3_000_000), "--eval-episodes", "200",
-          *(["--pc-capacity", "100000"] if m == "pc" else [])])
+         _ysnp(m, seed, 3_000_000, *(["--pc-capacity", "100000"] if m == "pc" else [])))
         for seed in (0, 1) for m in ("ap-marl", "pc")
     ],
     # issue 5, the published budget: Gleave et al. and the IMAP authors' AP-MARL config train the
@@ -94,9 +99,8 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # reward (sessions 7-10) and are stopped (STOPPED), their curve kept beside the others.
     "ysnp-20m": [
         (f"ysnp20m-{m}{'' if m == 'ap-marl' else '-' + br}-s{seed}",
-         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "const" if m == "ap-marl" else "br",
-          "--seed", str(seed), "--steps", str(20_000_000), "--eval-episodes", "200",
-          *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", objective])])
+         _ysnp(m, seed, 20_000_000,
+               *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", objective])))
         for m, br, objective in (("ap-marl", "", ""), ("pc", "brstep", "per-step"), ("pc", "br", "success"))
         for seed in (0, 1)
     ],
@@ -107,11 +111,9 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # Snapshots every 5 updates (81,920 steps), so each 1M milestone is read within 82k steps of it.
     "ysnp-aprl": [
         (f"ysnpaprl-{m}{'' if m == 'ap-marl' else '-br'}-s{seed}",
-         ["--task", "you-shall-not-pass", "--method", m, "--schedule", "const" if m == "ap-marl" else "br",
-          "--seed", str(seed), "--steps", str(20_000_000), "--eval-episodes", "200",
-          "--envs", "8", "--steps-per-update", "16384", "--minibatch", "4096", "--epochs", "4",
-          "--snapshot-every", "5",
-          *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", "success"])])
+         _ysnp(m, seed, 20_000_000, "--envs", "8", "--steps-per-update", "16384", "--minibatch", "4096",
+               "--epochs", "4", "--snapshot-every", "5",
+               *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", "success"])))
         for m in ("ap-marl", "pc") for seed in (0, 1)
     ],
 }
