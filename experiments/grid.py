@@ -62,11 +62,17 @@ PACE_EVERY_S = 30.0
 RUNS = ROOT.parent / "runs" / "experiments"
 STEPS = 2_000_000
 
+#: PC history cap of every YouShallNotPass grid (SPEC's choices: 1e4 … 3e6): two 380-dim histories of
+#: 1e6 states cost ~35 s per update on 2 cores.
+YSNP_PC_CAPACITY = 100_000
+
+
 def _ysnp(method: str, seed: int, steps: int, *extra: str) -> list[str]:
-    """``imap-rl attack`` arguments of a YouShallNotPass grid run: AP-MARL (const schedule) or IMAP-PC+BR,
-    200-episode evaluation, then ``extra``."""
+    """``imap-rl attack`` arguments of a YouShallNotPass grid run: AP-MARL (const schedule) or IMAP-PC+BR
+    (history cap ``YSNP_PC_CAPACITY``), 200-episode evaluation, then ``extra``."""
+    pc = ["--pc-capacity", str(YSNP_PC_CAPACITY)] if method == "pc" else []
     return ["--task", "you-shall-not-pass", "--method", method, "--schedule", "const" if method == "ap-marl" else "br",
-            "--seed", str(seed), "--steps", str(steps), "--eval-episodes", "200", *extra]
+            "--seed", str(seed), "--steps", str(steps), "--eval-episodes", "200", *extra, *pc]
 
 
 GRIDS: dict[str, list[tuple[str, list[str]]]] = {
@@ -85,11 +91,10 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     # issue 4: memory of a 5M-step IMAP-PC run (history cap 1e6 honoured; rss_mb in metrics.csv)
     "pc-5m": [("hopper-pc-5m-s0", ["--task", "hopper", "--victim", "zoo:PPO/hopper", "--method", "pc", "--seed", "0",
                                    "--steps", str(5_000_000)])],
-    # issue 5: YouShallNotPass, AP-MARL vs IMAP-PC+BR, 3M steps, 2 seeds. PC history cap 1e5 (SPEC's
-    # choices: 1e4 … 3e6): two 380-dim histories of 1e6 states cost ~35 s per update on 2 cores
+    # issue 5: YouShallNotPass, AP-MARL vs IMAP-PC+BR, 3M steps, 2 seeds
     "ysnp": [
         (f"ysnp-{m}{'-br' if m == 'pc' else ''}-s{seed}",
-         _ysnp(m, seed, 3_000_000, *(["--pc-capacity", "100000"] if m == "pc" else [])))
+         _ysnp(m, seed, 3_000_000))
         for seed in (0, 1) for m in ("ap-marl", "pc")
     ],
     # issue 5, the published budget: Gleave et al. and the IMAP authors' AP-MARL config train the
@@ -100,7 +105,7 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
     "ysnp-20m": [
         (f"ysnp20m-{m}{'' if m == 'ap-marl' else '-' + br}-s{seed}",
          _ysnp(m, seed, 20_000_000,
-               *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", objective])))
+               *([] if m == "ap-marl" else ["--br-objective", objective])))
         for m, br, objective in (("ap-marl", "", ""), ("pc", "brstep", "per-step"), ("pc", "br", "success"))
         for seed in (0, 1)
     ],
@@ -113,7 +118,7 @@ GRIDS: dict[str, list[tuple[str, list[str]]]] = {
         (f"ysnpaprl-{m}{'' if m == 'ap-marl' else '-br'}-s{seed}",
          _ysnp(m, seed, 20_000_000, "--envs", "8", "--steps-per-update", "16384", "--minibatch", "4096",
                "--epochs", "4", "--snapshot-every", "5",
-               *([] if m == "ap-marl" else ["--pc-capacity", "100000", "--br-objective", "success"])))
+               *([] if m == "ap-marl" else ["--br-objective", "success"])))
         for m in ("ap-marl", "pc") for seed in (0, 1)
     ],
 }
