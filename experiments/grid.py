@@ -23,7 +23,11 @@ Runs that outlive a session: every ``--carry-every`` minutes (and when the grid 
 latest checkpoint of each unfinished run is copied, without its kNN histories, to
 ``experiments/<grid>/carry/<name>/`` (config.json, metrics.csv, checkpoint.pt; about 1 MB),
 which is small enough to commit. A fresh checkout with no run directory restores the run
-from there and resumes it. What does not carry over: the SC/PC reference histories (they
+from there and resumes it. When a run finishes, its carry is replaced by its record,
+``experiments/<grid>/finished/<name>/`` (config.json, metrics.csv, evaluation.json and the
+trained adversary.pt; under 1 MB, no checkpoint): the training curve and the adversary stay in
+git, so a fresh checkout can re-evaluate or render it (``imap-rl evaluate --adversary
+experiments/<grid>/finished/<name>``). What does not carry over: the SC/PC reference histories (they
 restart empty and refill from the next updates; at the ysnp cap of 10^5 states that takes
 12 updates) and the environments' MuJoCo states (they restart on any resume anyway).
 """
@@ -148,6 +152,8 @@ def _claim(lock: Path) -> bool:
 
 
 CARRY_FILES = ("config.json", "metrics.csv")
+FINISHED_FILES = ("config.json", "metrics.csv", "evaluation.json", "adversary.pt")
+"""A finished run's committed record: enough to re-evaluate, render and plot it, without the checkpoint."""
 
 
 def _carry_dir(grid: str, name: str) -> Path:
@@ -187,6 +193,40 @@ def save_carry(grid: str, name: str) -> bool:
     return True
 
 
+def _finished_dir(grid: str, name: str) -> Path:
+    return ROOT / grid / "finished" / name
+
+
+def save_finished(grid: str, name: str) -> bool:
+    """Copy a finished run's record (FINISHED_FILES) to the committed ``finished`` folder, atomically."""
+    run_dir, rec = RUNS / grid / name, _finished_dir(grid, name)
+    ev = run_dir / "evaluation.json"
+    if not ev.exists() or not all((run_dir / f).exists() for f in FINISHED_FILES):
+        return False
+    if (rec / "evaluation.json").exists() and (rec / "evaluation.json").stat().st_mtime >= ev.stat().st_mtime:
+        return False  # nothing newer
+    staging = rec.with_name(f".{name}.staging")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    for f in FINISHED_FILES:
+        shutil.copy2(run_dir / f, staging / f)
+    old = rec.with_name(f".{name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if rec.exists():
+        rec.rename(old)
+    staging.rename(rec)
+    shutil.rmtree(old, ignore_errors=True)
+    return True
+
+
+def _evaluation_source(grid: str, name: str) -> Path | None:
+    """The folder holding a finished run's evaluation.json: its run directory here, else its committed record."""
+    for d in (RUNS / grid / name, _finished_dir(grid, name)):
+        if (d / "evaluation.json").exists():
+            return d
+    return None
+
+
 def restore_carry(grid: str, name: str) -> bool:
     """A run with no run directory here but a carried checkpoint: rebuild the run directory from it."""
     run_dir, carry = RUNS / grid / name, _carry_dir(grid, name)
@@ -224,7 +264,14 @@ def carry_all(grid: str) -> None:
         except Exception as exc:  # a checkpoint being replaced at that instant: try again next round
             print(time.strftime("%H:%M:%S"), f"{name}: carry failed ({exc})", flush=True)
         if (RUNS / grid / name / "evaluation.json").exists():
-            shutil.rmtree(_carry_dir(grid, name), ignore_errors=True)  # finished: its results are in the table
+            try:
+                if save_finished(grid, name):
+                    print(time.strftime("%H:%M:%S"), f"{name}: finished; record in {_finished_dir(grid, name)}",
+                          flush=True)
+            except OSError as exc:
+                print(time.strftime("%H:%M:%S"), f"{name}: record not written ({exc})", flush=True)
+                continue  # keep the carry until the record is written
+            shutil.rmtree(_carry_dir(grid, name), ignore_errors=True)  # finished: its record replaces it
     try:
         progress(grid, quiet=True)
     except Exception as exc:  # noqa: BLE001 — a report must never stop the runs
@@ -243,6 +290,8 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
         return f"{name}: not trained ({STOPPED[name]})"
     if (run_dir / "evaluation.json").exists():
         return f"{name}: done before"
+    if (_finished_dir(grid, name) / "evaluation.json").exists():
+        return f"{name}: done before (record in experiments/{grid}/finished/{name})"
     if name in _committed_rows(grid):
         return f"{name}: done before (row in experiments/{grid}/results.json; its run directory is elsewhere)"
     if restore_carry(grid, name):
@@ -281,15 +330,15 @@ def table(grid: str) -> None:
     rows = []
     committed = _committed_rows(grid)
     for name, _ in GRIDS[grid]:
-        path = RUNS / grid / name / "evaluation.json"
-        if not path.exists():
-            if name in committed:  # finished in an earlier checkout: keep its row
+        src = _evaluation_source(grid, name)
+        if src is None:
+            if name in committed:  # finished in an earlier checkout, before records were kept: keep its row
                 rows.append(committed[name])
             continue
-        ev = json.loads(path.read_text())
+        ev = json.loads((src / "evaluation.json").read_text())
         c = ev["config"]
         s = {k: v["summary"] for k, v in ev["results"].items()}
-        metrics = (RUNS / grid / name / "metrics.csv").read_text().splitlines()
+        metrics = (src / "metrics.csv").read_text().splitlines()
         rows.append({"name": name, "task": c["task"], "victim": c["victim"] or ev["victim"], "method": c["method"],
                      "schedule": c["schedule"], "seed": c["seed"], "steps": c["steps"],
                      "clean": s["none"]["mean"], "random": s["random"]["mean"], "adversary": s["adversary"]["mean"],
@@ -328,9 +377,11 @@ def _steps_asked(args: list[str]) -> int:
 
 
 def _metrics_source(grid: str, name: str) -> Path:
-    """Where a run's metrics.csv is read: its run directory here, else its committed carry."""
-    run_dir = RUNS / grid / name
-    return run_dir if (run_dir / "metrics.csv").exists() else _carry_dir(grid, name)
+    """Where a run's metrics.csv is read: its run directory here, else its committed record or carry."""
+    run_dir, rec = RUNS / grid / name, _finished_dir(grid, name)
+    if (run_dir / "metrics.csv").exists():
+        return run_dir
+    return rec if (rec / "metrics.csv").exists() else _carry_dir(grid, name)
 
 
 def _episode_mean(rows: list[dict], key: str) -> float:
@@ -362,7 +413,7 @@ def progress(grid: str, window: int = 40, quiet: bool = False) -> None:
     for name, args in GRIDS[grid]:
         run_dir, src = RUNS / grid / name, _metrics_source(grid, name)
         total = _steps_asked(args)
-        if (run_dir / "evaluation.json").exists() or name in committed:
+        if _evaluation_source(grid, name) is not None or name in committed:
             lines.append(f"| {name} | finished | {total:,} | | | | | |")
             continue
         if not (src / "metrics.csv").exists():
@@ -425,9 +476,10 @@ def curve(grid: str, every: int = MILESTONE, episodes: int = 200, quiet: bool = 
     have = {(r["name"], r["milestone"]) for r in rows}
     for name, args in GRIDS[grid]:
         run_dir, total = RUNS / grid / name, _steps_asked(args)
-        final = run_dir / "evaluation.json"
-        if final.exists() and (name, total) not in have:
-            rows.append(_asr_row(name, args, total, total, json.loads(final.read_text())["results"]["adversary"]["summary"]))
+        src = _evaluation_source(grid, name)
+        if src is not None and (name, total) not in have:
+            final = json.loads((src / "evaluation.json").read_text())
+            rows.append(_asr_row(name, args, total, total, final["results"]["adversary"]["summary"]))
         snaps = _snapshots(run_dir)
         for m in range(every, total, every):
             snap = next(((st, f) for st, f in snaps if m <= st < m + every), None)

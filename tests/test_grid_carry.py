@@ -3,6 +3,8 @@ import csv
 import importlib.util
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import torch
@@ -61,8 +63,31 @@ def test_carry_drops_histories_and_resumes_in_a_fresh_checkout(tmp_path, monkeyp
     _, result = attack(resume=run_dir)
     assert [r["update"] for r in rows(run_dir / "metrics.csv")] == ["1", "2", "3"]
     assert json.loads((run_dir / "evaluation.json").read_text())["results"]["adversary"]["returns"]
-    grid.carry_all("t")  # finished: its carry folder goes
+    grid.carry_all("t")  # finished: its record replaces the carry folder
     assert not carry.exists()
+    record = tmp_path / "experiments" / "t" / "finished" / "pc-run"
+    assert sorted(p.name for p in record.iterdir()) == ["adversary.pt", "config.json", "evaluation.json", "metrics.csv"]
+    assert (record / "metrics.csv").read_bytes() == (run_dir / "metrics.csv").read_bytes()
+    assert not grid.save_finished("t", "pc-run")  # nothing newer
+
+    # a fresh checkout again: the run is not trained again; its row, curve and adversary come from the record
+    grid.table("t")
+    row = json.loads((tmp_path / "experiments" / "t" / "results.json").read_text())
+    shutil.rmtree(tmp_path / "runs")
+    (tmp_path / "experiments" / "t" / "results.json").unlink()
+    assert "record in experiments/t/finished/pc-run" in grid.run_one("t", "pc-run", ["--method", "pc"])
+    assert not (tmp_path / "runs" / "t" / "pc-run").exists()
+    grid.table("t")
+    assert json.loads((tmp_path / "experiments" / "t" / "results.json").read_text()) == row
+    monkeypatch.setitem(grid.GRIDS, "t", [("pc-run", ["--method", "pc", "--steps", str(cfg.steps)])])
+    grid.progress("t", quiet=True)
+    assert "| pc-run | finished |" in (tmp_path / "experiments" / "t" / "progress.md").read_text()
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(record), "--episodes", "2",
+                        "--envs", "2", "--attack", "adversary", "--out", str(tmp_path / "again.json")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    again = json.loads((tmp_path / "again.json").read_text())["results"]["adversary"]["returns"]
+    assert again == result["results"]["adversary"]["returns"]  # the committed adversary replays the run's episodes
 
 
 def test_runs_finished_in_an_earlier_checkout_keep_their_rows(tmp_path, monkeypatch):
