@@ -168,9 +168,10 @@ def test_evaluate_reloads_a_trained_adversary(tmp_path):
     again = json.loads((tmp_path / "e.json").read_text())
     assert again["results"]["adversary"]["returns"] == result["results"]["adversary"]["returns"]
     assert math.isfinite(again["results"]["none"]["summary"]["mean"])
-    # --attack picks rows, also with --adversary; the adversary's episodes are the same ones
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "3",
-                        "--envs", "3", "--attack", "adversary", "--out", str(tmp_path / "a.json")],
+    # --attack picks rows, also with --adversary; without --episodes / --envs the run's own (3 and 3) replay its
+    # final evaluation's episodes
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path),
+                        "--attack", "adversary", "--out", str(tmp_path / "a.json")],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     only = json.loads((tmp_path / "a.json").read_text())["results"]
@@ -178,6 +179,9 @@ def test_evaluate_reloads_a_trained_adversary(tmp_path):
     p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "3",
                         "--attack", "zoo", "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "unknown attack zoo" in p.stderr and not (tmp_path / "bad.json").exists(), p.stderr
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "0",
+                        "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "--episodes must be ≥ 1, got 0" in p.stderr and not (tmp_path / "bad.json").exists()
 
 
 @pytest.mark.parametrize("method", ["sa-rl", "pc"])

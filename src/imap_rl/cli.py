@@ -65,8 +65,8 @@ def evaluate(
     task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
     victim: Optional[str] = typer.Option(None, help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."),
     attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent); with --adversary also adversary. Default: all."),
-    episodes: int = typer.Option(50, help="Episodes per attack; episode i is reset with seed+i."),
-    envs: int = typer.Option(8, help="Environments stepped side by side."),
+    episodes: Optional[int] = typer.Option(None, help=f"Episodes per attack; episode i is reset with seed+i (default: {EvaluateConfig.episodes}; with --adversary: the run's eval_episodes)."),
+    envs: Optional[int] = typer.Option(None, help=f"Environments stepped side by side (default: {EvaluateConfig.envs}; with --adversary: the run's eval_envs, so that the run's final evaluation is replayed exactly)."),
     seed: int = typer.Option(0, help="Base seed."),
     eps: Optional[float] = typer.Option(None, help="Perturbation radius in the victim's normalised observation space (default: the task's ε)."),
     norm: str = typer.Option("linf", help="Perturbation ball: linf or l2."),
@@ -91,7 +91,8 @@ def evaluate(
     from .tasks import resolve_task
 
     attacks = tuple(attack) if attack else (GAME_ATTACKS if resolve_task(task).is_game else ATTACKS)
-    cfg = EvaluateConfig(task=task, victim=victim, attacks=attacks, episodes=episodes, envs=envs, seed=seed,
+    cfg = EvaluateConfig(task=task, victim=victim, attacks=attacks, episodes=EvaluateConfig.episodes if episodes is None
+                         else episodes, envs=EvaluateConfig.envs if envs is None else envs, seed=seed,
                          eps=eps, norm=norm, deterministic=not stochastic, sim_threads=sim_threads)  # type: ignore[arg-type]
     cfg.validate()
     with _progress() as bar:
@@ -109,10 +110,15 @@ def _write(path: Path, result: dict[str, Any]) -> None:
     console.print(f"wrote {path}")
 
 
-def _evaluate_adversary(path: Path, episodes: int, envs: int, seed: int, out: Optional[Path],
+def _evaluate_adversary(path: Path, episodes: Optional[int], envs: Optional[int], seed: int, out: Optional[Path],
                         attacks: Optional[tuple[str, ...]] = None) -> None:
+    """Re-evaluate a run's adversary; episodes and envs default to the run's, which replays its final evaluation."""
     from .adversary import load_adversary
     from .evaluate import evaluate_adversary
+
+    for flag, value in (("--episodes", episodes), ("--envs", envs)):
+        if value is not None and value < 1:
+            raise ImapError(f"{flag} must be ≥ 1, got {value}")
 
     file = path / "adversary.pt" if path.is_dir() else path
     if path.is_dir() and not file.exists():
