@@ -174,9 +174,7 @@ def save_carry(grid: str, name: str) -> bool:
         if key.startswith("coverage.") and "data" in part:  # the FIFO history: restart it empty
             part["data"] = part["data"][:0].clone()
     update = int(state["update"])
-    staging = carry.with_name(f".{name}.staging")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
+    staging = _staging(carry)
     for f in CARRY_FILES:
         if (run_dir / f).exists():
             shutil.copy2(run_dir / f, staging / f)
@@ -184,13 +182,26 @@ def save_carry(grid: str, name: str) -> bool:
     buf = io.BytesIO()
     torch.save(d, buf)
     atomic_write_bytes(staging / "checkpoint.pt", buf.getvalue())
-    old = carry.with_name(f".{name}.old")
-    shutil.rmtree(old, ignore_errors=True)
-    if carry.exists():
-        carry.rename(old)
-    staging.rename(carry)
-    shutil.rmtree(old, ignore_errors=True)
+    _swap_in(staging, carry)
     return True
+
+
+def _staging(dest: Path) -> Path:
+    """An empty folder beside ``dest`` to fill before ``_swap_in`` replaces ``dest`` with it."""
+    staging = dest.with_name(f".{dest.name}.staging")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    return staging
+
+
+def _swap_in(staging: Path, dest: Path) -> None:
+    """Replace folder ``dest`` by the filled ``staging``: a reader sees the old folder or the new one, never a mix."""
+    old = dest.with_name(f".{dest.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if dest.exists():
+        dest.rename(old)
+    staging.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _finished_dir(grid: str, name: str) -> Path:
@@ -205,26 +216,20 @@ def save_finished(grid: str, name: str) -> bool:
         return False
     if (rec / "evaluation.json").exists() and (rec / "evaluation.json").stat().st_mtime >= ev.stat().st_mtime:
         return False  # nothing newer
-    staging = rec.with_name(f".{name}.staging")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
+    staging = _staging(rec)
     for f in FINISHED_FILES:
         shutil.copy2(run_dir / f, staging / f)
-    old = rec.with_name(f".{name}.old")
-    shutil.rmtree(old, ignore_errors=True)
-    if rec.exists():
-        rec.rename(old)
-    staging.rename(rec)
-    shutil.rmtree(old, ignore_errors=True)
+    _swap_in(staging, rec)
     return True
+
+
+def _first_holding(file: str, *dirs: Path) -> Path | None:
+    return next((d for d in dirs if (d / file).exists()), None)
 
 
 def _evaluation_source(grid: str, name: str) -> Path | None:
     """The folder holding a finished run's evaluation.json: its run directory here, else its committed record."""
-    for d in (RUNS / grid / name, _finished_dir(grid, name)):
-        if (d / "evaluation.json").exists():
-            return d
-    return None
+    return _first_holding("evaluation.json", RUNS / grid / name, _finished_dir(grid, name))
 
 
 def restore_carry(grid: str, name: str) -> bool:
@@ -288,10 +293,9 @@ def run_one(grid: str, name: str, args: list[str]) -> str:
     run_dir = RUNS / grid / name
     if name in STOPPED:
         return f"{name}: not trained ({STOPPED[name]})"
-    if (run_dir / "evaluation.json").exists():
-        return f"{name}: done before"
-    if (_finished_dir(grid, name) / "evaluation.json").exists():
-        return f"{name}: done before (record in experiments/{grid}/finished/{name})"
+    done = _evaluation_source(grid, name)
+    if done is not None:
+        return f"{name}: done before" + ("" if done == run_dir else f" (record in experiments/{grid}/finished/{name})")
     if name in _committed_rows(grid):
         return f"{name}: done before (row in experiments/{grid}/results.json; its run directory is elsewhere)"
     if restore_carry(grid, name):
@@ -378,10 +382,7 @@ def _steps_asked(args: list[str]) -> int:
 
 def _metrics_source(grid: str, name: str) -> Path:
     """Where a run's metrics.csv is read: its run directory here, else its committed record or carry."""
-    run_dir, rec = RUNS / grid / name, _finished_dir(grid, name)
-    if (run_dir / "metrics.csv").exists():
-        return run_dir
-    return rec if (rec / "metrics.csv").exists() else _carry_dir(grid, name)
+    return _first_holding("metrics.csv", RUNS / grid / name, _finished_dir(grid, name)) or _carry_dir(grid, name)
 
 
 def _episode_mean(rows: list[dict], key: str) -> float:
