@@ -182,6 +182,12 @@ def test_evaluate_reloads_a_trained_adversary(tmp_path):
     p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "0",
                         "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "--episodes must be ≥ 1, got 0" in p.stderr and not (tmp_path / "bad.json").exists()
+    # a run that skipped its evaluation: the default number of episodes, not none
+    run0, _ = attack(tiny(eval_episodes=0), run_dir=tmp_path / "r0")
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run0.path), "--attack", "adversary",
+                        "--envs", "8", "--out", str(tmp_path / "z.json")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "z.json").read_text())["results"]["adversary"]["summary"]["episodes"] == 50
 
 
 @pytest.mark.parametrize("method", ["sa-rl", "pc"])

@@ -65,7 +65,7 @@ def evaluate(
     task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
     victim: Optional[str] = typer.Option(None, help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."),
     attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent); with --adversary also adversary. Default: all."),
-    episodes: Optional[int] = typer.Option(None, help=f"Episodes per attack; episode i is reset with seed+i (default: {EvaluateConfig.episodes}; with --adversary: the run's eval_episodes)."),
+    episodes: Optional[int] = typer.Option(None, help=f"Episodes per attack; episode i is reset with seed+i (default: {EvaluateConfig.episodes}; with --adversary: the run's eval_episodes, if it had any)."),
     envs: Optional[int] = typer.Option(None, help=f"Environments stepped side by side (default: {EvaluateConfig.envs}; with --adversary: the run's eval_envs, so that the run's final evaluation is replayed exactly)."),
     seed: int = typer.Option(0, help="Base seed."),
     eps: Optional[float] = typer.Option(None, help="Perturbation radius in the victim's normalised observation space (default: the task's ε)."),
@@ -126,6 +126,8 @@ def _evaluate_adversary(path: Path, episodes: Optional[int], envs: Optional[int]
     adv = load_adversary(file)
     cfg = AttackConfig.from_dict(adv.meta["config"])
     cfg.validate()
+    if episodes is None and cfg.eval_episodes == 0:  # the run skipped its evaluation: nothing to replay
+        episodes = EvaluateConfig.episodes
     with _progress() as bar:
         result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed,
                                     progress=_episode_bars(bar, "evaluate"), attacks=attacks)
