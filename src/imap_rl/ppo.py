@@ -1,9 +1,10 @@
-"""PPO with one extrinsic and one intrinsic advantage stream (SPEC "PPO with two advantage streams").
+"""PPO with one extrinsic and one intrinsic advantage stream (docs/imap-as-implemented.md).
 
-``A = A_ex + τ·A_in``: each stream has its own critic, its own return normaliser and its
-own GAE; ``A`` is normalised per minibatch and drives one clipped surrogate. The pieces
-are pure functions (``gae``, ``policy_loss``, ``gaussian_kl``) plus small modules, so the
-update reads top to bottom in :func:`ppo_update`.
+``A = A_ex + τ·A_in`` with both advantages in raw reward units (as the authors' code mixes
+them): each stream has its own critic (fitted to returns divided by the stream's return
+std), its own return normaliser and its own GAE; ``A`` is normalised per minibatch and
+drives one clipped surrogate. The pieces are pure functions (``gae``, ``policy_loss``,
+``gaussian_kl``) plus small modules; :meth:`imap_rl.trainer.Trainer.learn` puts them together.
 """
 from __future__ import annotations
 
@@ -127,7 +128,12 @@ class ReturnNormalizer:
             rets[t] = self.ret
             self.ret = np.where(dones[t], 0.0, self.ret)
         self.rms.update(rets.reshape(-1))
-        return (rewards / np.sqrt(self.rms.var + 1e-8)).astype(np.float32)
+        return (rewards / self.scale).astype(np.float32)
+
+    @property
+    def scale(self) -> float:
+        """The std that divides this stream's rewards (after the last update)."""
+        return float(np.sqrt(self.rms.var + 1e-8))
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"ret": torch.from_numpy(self.ret.copy()), **{f"rms.{k}": v for k, v in self.rms.state_dict().items()}}

@@ -5,6 +5,11 @@
 must beat the target", ``λ ← max(λ - η·(J_k - J_target), 0)``, ``τ = 1 / (1 + λ)``,
 ``J_target = 1.2·J_{k-1}`` if ``J_{k-1} > 0`` else ``J_{k-1} / 1.2``
 (success tasks and games, whose J ≤ 1: capped at 1).
+
+τ_k is set before the k-th update's PPO epochs from that update's own batch, as the
+authors' code does: BR's first batch already moves λ (its J_{k-1} is taken to be J_0 itself
+on dense tasks, 0 on success tasks), and the time schedules read the progress made before
+the update (τ_0 = 1 for all of them).
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ class Schedule:
         return min(t, 1.0) if self.success_task else t
 
     def update(self, progress: float, j: float) -> float:
-        """τ for the next update, given training progress in [0, 1] and this batch's J_k."""
+        """τ of this update, given the progress in [0, 1] before it and its batch's J_k."""
         if self.kind == "const":
             self.tau = 1.0
         elif self.kind == "linear":
@@ -41,8 +46,8 @@ class Schedule:
         elif self.kind == "exp":
             self.tau = 0.001 ** progress
         else:
-            if self.prev_j is not None:
-                self.lam = max(self.lam - self.eta * (j - self.target(self.prev_j)), 0.0)
+            prev = self.prev_j if self.prev_j is not None else (0.0 if self.success_task else j)
+            self.lam = max(self.lam - self.eta * (j - self.target(prev)), 0.0)
             self.prev_j = j
             self.tau = 1.0 / (1.0 + self.lam)
         return self.tau

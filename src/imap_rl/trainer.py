@@ -52,6 +52,11 @@ class AttackConfig:
     """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."""
     schedule: str = "const"
     """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
+    advantage_units: str = "raw"
+    """How the two streams' advantages are put on one scale before ``A_ex + τ·A_in``: ``raw`` (the
+    authors' code: both in raw reward units, so the intrinsic reward's size sets its weight) or
+    ``per-stream`` (each stream divided by its own return std first, so τ = 1 weighs the streams
+    equally whatever their sizes; this project's rule before docs/imap-as-implemented.md)."""
     threat: str = "observation"
     """observation (perturb the victim's input) or action (perturb its output). Games have one
     threat, the opponent (the adversary plays the other agent): threat, eps, norm, white_box and
@@ -125,6 +130,8 @@ class AttackConfig:
         if self.br_objective == "success" and not task.is_game:
             raise ImapError(f"--br-objective success needs episodes that succeed or fail; {self.task} has a dense "
                             "reward (use per-step or auto)")
+        if self.advantage_units not in ADVANTAGE_UNITS:
+            raise ImapError(f"unknown --advantage-units '{self.advantage_units}'; choose from {', '.join(ADVANTAGE_UNITS)}")
         if self.threat not in THREATS:
             raise ImapError(f"unknown threat '{self.threat}'; choose from {', '.join(THREATS)}")
         if self.norm not in ("linf", "l2"):
@@ -160,6 +167,8 @@ class AttackConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> AttackConfig:
         d = dict(d)
+        # runs recorded before the field existed mixed per-stream-normalised advantages
+        d.setdefault("advantage_units", "per-stream")
         ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
         bonus = BonusConfig(**d.pop("bonus", {}))
         return cls(**d, ppo=ppo, bonus=bonus)
@@ -167,6 +176,8 @@ class AttackConfig:
 
 BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
 """Choices of ``AttackConfig.br_objective``."""
+ADVANTAGE_UNITS: tuple[str, ...] = ("raw", "per-stream")
+"""Choices of ``AttackConfig.advantage_units``."""
 
 
 #: Columns of metrics.csv, one row per update. loss_v_ex / loss_v_in: 0.5·mean((V(s) - R)²) of each
@@ -318,7 +329,10 @@ class Trainer:
             with torch.no_grad():  # π_behaviour for the mimic; cloned: log_std is a view of a parameter Adam updates
                 old_mean, old_log_std = (t.clone() for t in self.actor(obs))
         tau = self.schedule.tau if self.bonus.active else 0.0
-        adv_total = streams["ex"][0] + (tau * streams["in"][0] if "in" in streams else 0.0)
+        # each stream's GAE ran on rewards divided by its return std σ; in raw units (σ·A) the mix
+        # σ_ex·A_ex + τ·σ_in·A_in is, after the per-minibatch normalisation below, A_ex + τ·(σ_in/σ_ex)·A_in
+        weight = tau * (self.ret_in.scale / self.ret_ex.scale if self.cfg.advantage_units == "raw" else 1.0)
+        adv_total = streams["ex"][0] + (weight * streams["in"][0] if "in" in streams else 0.0)
         adv_t = torch.from_numpy(adv_total.astype(np.float32))
         stats: dict[str, list[float]] = {k: [] for k in ("loss_pi", "loss_mimic", "approx_kl", "clipfrac", "entropy")}
         for perm in perms:
@@ -357,20 +371,14 @@ class Trainer:
         t1 = time.perf_counter()
         r_in = self.intrinsic_rewards(batch)
         t2 = time.perf_counter()
-        stats = self.learn(batch, r_in)
-        t3 = time.perf_counter()
-        n_steps = batch["r"].size
-        self.step += n_steps
-        self.update_idx += 1
         eps = batch["episodes"]
         nan = float("nan")
         asr = float(np.mean([bool(e.adversary_won) for e in eps])) if eps and self.is_game else nan
         # J_k of BR (SPEC). A game is a success task: J_k is the adversary's win rate over the batch's
         # finished episodes (the previous J_k when none ended), its target min(1.2·J_{k-1}, 1), so that
-        # λ grows with the wins and the bonus fades as the adversary starts to win. The per-step mean of
-        # the ±1 outcomes (sessions 7–10) moves ~70× less than a win rate (2·episodes/steps per batch),
-        # which made η = 10 act like η ≈ 0.14: τ was still 0.1 after 9M steps. (Until session 7 the
-        # mean outcome per episode, ≈ -0.95, with the target J/1.2 switched the bonus off within ~20 updates.)
+        # λ grows with the wins and the bonus fades as the adversary starts to win. (The mean ±1 outcome
+        # per step moves ~70× less than a win rate, 2·episodes/steps per batch: η = 10 would act like
+        # η ≈ 0.14.)
         if self.br_success:
             j_br = asr if eps else (self.schedule.prev_j or 0.0)
         else:
@@ -380,8 +388,13 @@ class Trainer:
             j = float(np.mean([e.adversary_return for e in eps])) if eps else nan
         else:
             j = j_br
+        self.schedule.update(self.step / self.cfg.steps, j_br)  # τ of this update, from this batch
         tau_used = self.schedule.tau if self.bonus.active else 0.0
-        self.schedule.update(self.step / self.cfg.steps, j_br)
+        stats = self.learn(batch, r_in)
+        t3 = time.perf_counter()
+        n_steps = batch["r"].size
+        self.step += n_steps
+        self.update_idx += 1
         self.elapsed += t3 - t0
         self.recent_returns.extend(e.victim_return for e in eps)
         return {"update": self.update_idx, "step": self.step, "time_s": self.elapsed, "fps": n_steps / (t3 - t0),
