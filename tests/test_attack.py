@@ -228,14 +228,17 @@ def test_adversary_env_passes_gymnasium_checker_and_trains_with_sb3():
     env.close()
 
 
-def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch):
+@pytest.mark.parametrize("scored", ["current", "next"])
+def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch, scored):
     """The background kNN worker (states fed during collection) changes timing, not results."""
     import imap_rl.bonuses.coverage as coverage
     from imap_rl.bonuses import BonusConfig
 
     monkeypatch.setattr(coverage, "STREAM_FROM", 0)  # stream from the first batch on
-    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=True)), run_dir=tmp_path / "bg")
-    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=False)), run_dir=tmp_path / "fg")
+    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=True, scored_state=scored)),
+           run_dir=tmp_path / "bg")
+    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=False, scored_state=scored)),
+           run_dir=tmp_path / "fg")
     ra = metrics(tmp_path / "bg")
     assert len(ra) == 3
     assert_same_metrics(ra, metrics(tmp_path / "fg"))
@@ -311,3 +314,32 @@ def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
         replay.update(0.0, j)
         assert float(r["lambda"]) == pytest.approx(replay.lam, abs=1e-12)
     assert json.loads((tmp_path / "r" / "config.json").read_text())["config"]["br_objective"] == objective
+
+
+@pytest.mark.parametrize("scored", ["current", "next"])
+def test_coverage_scores_the_chosen_state(scored):
+    """SC's bonus of the first batch is the kNN particle bonus of s_t as the policy saw it (``current``,
+    the authors' rule) or of s_{t+1} (``next``); the victim's view of s_t follows its episodes."""
+    from imap_rl.bonuses import particle_bonus
+    from imap_rl.trainer import Trainer, build_threat
+
+    cfg = tiny(method="sc", envs=4, steps_per_update=2048, bonus=BonusConfig(scored_state=scored), critic_process=False)
+    threat = build_threat(cfg, cfg.envs)
+    try:
+        trainer = Trainer(cfg, threat)
+        batch = trainer.collect()
+        r_in = trainer.intrinsic_rewards(batch)
+        T, n = batch["r"].shape
+        states = batch["obs"] if scored == "current" else trainer.obs_rms.normalize(batch["next"], 10.0)
+        flat = states.reshape(T * n, -1)
+        np.testing.assert_allclose(r_in.reshape(-1), particle_bonus(flat, flat, cfg.bonus.k), rtol=1e-5, atol=1e-6)
+        batches = [batch, trainer.collect(), trainer.collect()]  # the victim's s_t is carried across batches
+        cat = {k: np.concatenate([b[k] for b in batches]) for k in ("term", "trunc", "vnow", "vstart", "vnext")}
+        done = cat["term"] | cat["trunc"]
+        assert done[:-1].sum() >= 2
+        np.testing.assert_array_equal(cat["vnow"][0], cat["vstart"][0])
+        want = np.where(done[:-1, :, None], cat["vstart"][1:], cat["vnext"][:-1])
+        np.testing.assert_array_equal(cat["vnow"][1:], want)
+        trainer.close()
+    finally:
+        threat.close()

@@ -120,7 +120,7 @@ def test_divergence_mimic_learns_to_follow_the_policy():
 def test_multi_agent_coverage_mixes_adversary_and_victim(method):
     rng = np.random.default_rng(5)
     adv, vic = rng.normal(size=(64, 3)).astype(np.float32), rng.normal(size=(64, 5)).astype(np.float32)
-    batch = BonusBatch(obs=torch.zeros(64, 3), next_obs=adv, victim_next=vic, victim_start=vic,
+    batch = BonusBatch(obs=torch.zeros(64, 3), states=adv, victim_states=vic, victim_next=vic, victim_start=vic,
                        mean=torch.zeros(64, 2), log_std=torch.zeros(64, 2))
     cfg = BonusConfig(k=4, xi=0.25)
     mixed = IntrinsicBonus(method, 3, 5, 2, cfg, multi_agent=True, hidden=(8,), lr=1e-3, max_grad_norm=1.0)(batch)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.ppo import RunningMeanStd, ReturnNormalizer, gae, log_prob, policy_loss
+from imap_rl.ppo import RunningMeanStd, ReturnNormalizer, gae, log_prob, mix_advantages, policy_loss
 from imap_rl.schedules import Schedule
 
 
@@ -74,17 +74,48 @@ def test_schedules():
     assert Schedule("linear").update(0.25, -1.0) == pytest.approx(0.75)
     assert Schedule("exp").update(0.5, -1.0) == pytest.approx(0.001**0.5)
     br = Schedule("br", eta=10.0)
-    assert br.update(0.0, -1.0) == 1.0  # first batch: λ = 0
-    # J rises from -1.0 to -0.9, short of the target -1/1.2 = -0.8333: λ = 10 * 0.0667
-    assert br.update(0.1, -0.9) == pytest.approx(1 / (1 + 10 * (-1 / 1.2 + 0.9)))
+    # first batch (the authors' rule): J_{k-1} is J_0 itself, so J = -1.0 misses its own target -1/1.2
+    lam0 = 10 * (-1 / 1.2 + 1.0)
+    assert br.update(0.0, -1.0) == pytest.approx(1 / (1 + lam0)) == pytest.approx(0.375)
+    # J rises from -1.0 to -0.9, short of the target -1/1.2 = -0.8333: λ grows by 10 * 0.0667
+    assert br.update(0.1, -0.9) == pytest.approx(1 / (1 + lam0 + 10 * (-1 / 1.2 + 0.9)))
     lam = br.lam
     br.update(0.2, -0.5)  # beats the target -0.75 by 0.25 -> λ = max(λ - 2.5, 0) = 0
     assert br.lam == max(lam - 10 * (-0.5 + 0.9 / 1.2), 0.0) == 0.0 and br.tau == 1.0
     pos = Schedule("br", eta=1.0)
-    pos.update(0, 0.5)
-    pos.update(0, 0.55)  # target 1.2 * 0.5 = 0.6 -> λ = 0.05
-    assert pos.lam == pytest.approx(0.05)
+    pos.update(0, 0.5)  # first batch: target 0.6 -> λ = 0.1
+    assert pos.lam == pytest.approx(0.1)
+    pos.update(0, 0.55)  # target 1.2 * 0.5 = 0.6 -> λ = 0.1 + 0.05
+    assert pos.lam == pytest.approx(0.15)
     succ = Schedule("br", eta=1.0, success_task=True)
-    succ.update(0, 0.9)
+    succ.update(0, 0.9)  # success task, first batch: J_{k-1} = 0, the target 0 is met -> λ = 0
+    assert succ.lam == 0.0 and succ.tau == 1.0
     succ.update(0, 0.95)  # target min(1.08, 1) = 1 -> λ = 0.05
     assert succ.lam == pytest.approx(0.05)
+
+
+def _minibatch_normalised(a):
+    return (a - a.mean()) / (a.std() + 1e-8)
+
+
+def test_raw_units_mix_is_gae_on_raw_rewards_with_denormalised_values():
+    """Our ``raw`` mix (GAE on rewards / σ, values in normalised units, then σ_in/σ_ex) is the authors'
+    rule: GAE on raw rewards with values × σ, ``adv_ex + τ·adv_in``, normalised per minibatch."""
+    rng = np.random.default_rng(3)
+    T, n, tau = 64, 4, 0.7
+    term = rng.random((T, n)) < 0.03
+    done = term | (rng.random((T, n)) < 0.02)
+    r_ex, r_in = rng.normal(-1.2, 0.4, (T, n)), rng.gamma(2.0, 0.2, (T, n))
+    s_ex, s_in = 31.0, 4.1
+    v = {k: rng.normal(size=(T, n)) for k in ("ex", "in", "ex1", "in1")}
+    a_ex, _ = gae(r_ex / s_ex, v["ex"], v["ex1"], term, done, 0.99, 0.95)
+    a_in, _ = gae(r_in / s_in, v["in"], v["in1"], term, done, 0.99, 0.95)
+    ours = _minibatch_normalised(mix_advantages(a_ex, a_in, tau, s_ex, s_in, "raw"))
+    raw_ex, _ = gae(r_ex, s_ex * v["ex"], s_ex * v["ex1"], term, done, 0.99, 0.95)
+    raw_in, _ = gae(r_in, s_in * v["in"], s_in * v["in1"], term, done, 0.99, 0.95)
+    np.testing.assert_allclose(ours, _minibatch_normalised(raw_ex + tau * raw_in), rtol=1e-4, atol=1e-4)
+    # per-stream: the streams' own scales cancel, so the intrinsic weight is τ whatever r_in's size
+    per = _minibatch_normalised(mix_advantages(a_ex, a_in, tau, s_ex, s_in, "per-stream"))
+    np.testing.assert_allclose(per, _minibatch_normalised(raw_ex / s_ex + tau * raw_in / s_in), rtol=1e-4, atol=1e-4)
+    assert not np.allclose(ours, per, atol=1e-2)
+    assert mix_advantages(a_ex, None, tau, s_ex, s_in, "raw") is a_ex  # SA-RL: untouched

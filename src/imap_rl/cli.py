@@ -186,6 +186,7 @@ def attack(
     pc_capacity: int = typer.Option(BonusConfig.pc_capacity, help="PC history cap (states)."),
     pc_lists: str = typer.Option(BonusConfig.pc_lists, help="PC history index storage: float32 or float16 (half the memory; same bonuses; speed depends on the CPU)."),
     sc_recent: int = typer.Option(BonusConfig.sc_recent, help="SC recent-state FIFO size."),
+    scored_state: str = typer.Option(BonusConfig.scored_state, help="SC/PC: the state of a transition the kNN estimator scores: current (s_t, where the adversary acted; the authors' code) or next (s_{t+1})."),
     xi: float = typer.Option(BonusConfig.xi, help="Games: weight ξ of the victim's state in SC/PC."),
     white_box: bool = typer.Option(False, "--white-box", help="Reward = -victim reward (NOT black-box; for comparison; not for games)."),
     eval_episodes: int = typer.Option(AttackConfig.eval_episodes, help="Deterministic episodes of the final evaluation."),
@@ -206,7 +207,8 @@ def attack(
                            white_box=white_box, eval_episodes=eval_episodes, checkpoint_every=checkpoint_every,
                            snapshot_every=snapshot_every,
                            ppo=PPOConfig(minibatch=minibatch, epochs=epochs, lr=lr),
-                           bonus=BonusConfig(pc_capacity=pc_capacity, pc_lists=pc_lists, sc_recent=sc_recent, xi=xi))
+                           bonus=BonusConfig(pc_capacity=pc_capacity, pc_lists=pc_lists, sc_recent=sc_recent, xi=xi,
+                                             scored_state=scored_state))
         cfg.validate()
     with _progress() as bar:
         state: dict[str, Any] = {}

@@ -161,6 +161,20 @@ def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, termin
     return adv, adv + values
 
 
+def mix_advantages(adv_ex: np.ndarray, adv_in: np.ndarray | None, tau: float, scale_ex: float, scale_in: float,
+                   units: str = "raw") -> np.ndarray:
+    """``A_ex + τ·A_in`` of two streams whose GAE ran on rewards divided by their return stds.
+
+    ``raw`` (the authors' rule): both advantages back in reward units, ``σ_ex·A_ex + τ·σ_in·A_in``,
+    returned divided by ``σ_ex`` — the same after the per-minibatch normalisation, and SA-RL's
+    advantages stay bit for bit what they were. ``per-stream``: ``A_ex + τ·A_in`` as they are.
+    """
+    if adv_in is None:
+        return adv_ex
+    weight = tau * (scale_in / scale_ex if units == "raw" else 1.0)
+    return adv_ex + weight * adv_in
+
+
 def policy_loss(new_logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Clipped surrogate loss (to minimise) and the clipped fraction."""
     ratio = (new_logp - old_logp).exp()

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from .adversary import Adversary
-from .bonuses import METHODS, BonusBatch, BonusConfig, IntrinsicBonus
+from .bonuses import METHODS, SCORED_STATES, BonusBatch, BonusConfig, IntrinsicBonus
 from .bonuses.knn import LISTS as PC_LISTS
 from .critics import Critics
 from .errors import ImapError
@@ -33,6 +33,7 @@ from .ppo import (
     gae,
     log_prob,
     make_adam,
+    mix_advantages,
     policy_loss,
 )
 from .schedules import SCHEDULES, Schedule
@@ -146,6 +147,8 @@ class AttackConfig:
             raise ImapError(f"--minibatch must be in [1, {self.steps_per_update}], got {self.ppo.minibatch}")
         if self.method == "pc" and self.bonus.pc_capacity < self.steps_per_update:
             raise ImapError(f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})")
+        if self.bonus.scored_state not in SCORED_STATES:
+            raise ImapError(f"unknown --scored-state '{self.bonus.scored_state}'; choose from {', '.join(SCORED_STATES)}")
         if self.bonus.pc_lists not in PC_LISTS:
             raise ImapError(f"unknown --pc-lists '{self.bonus.pc_lists}'; choose from {', '.join(PC_LISTS)}")
         if not 0 <= self.bonus.xi <= 1:
@@ -170,7 +173,7 @@ class AttackConfig:
         # runs recorded before the field existed mixed per-stream-normalised advantages
         d.setdefault("advantage_units", "per-stream")
         ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
-        bonus = BonusConfig(**d.pop("bonus", {}))
+        bonus = BonusConfig(**{"scored_state": "next", **d.pop("bonus", {})})  # older runs scored s_{t+1}
         return cls(**d, ppo=ppo, bonus=bonus)
 
 
@@ -235,6 +238,8 @@ class Trainer:
         self.elapsed = 0.0
         self.recent_returns: deque[float] = deque(maxlen=100)
         self._obs: np.ndarray | None = None
+        self._victim_obs: np.ndarray | None = None  # the victim's view of the next s_t (None: after a reset)
+        self._victim_fresh = np.zeros(threat.num_envs, bool)  # where that s_t starts a new episode
 
     # ---------------------------------------------------------------- rollout
     def _normalize(self, rms: RunningMeanStd, x: np.ndarray) -> np.ndarray:
@@ -245,8 +250,10 @@ class Trainer:
         threat, T, n = self.threat, self.cfg.steps_per_update // self.threat.num_envs, self.threat.num_envs
         if self._obs is None:
             self._obs = threat.reset(seed=1_000_000 + 1000 * self.cfg.seed + 100 * self.update_idx)
+            self._victim_obs = None  # the victim's view of s_t: its episode's first state after a reset
+        current = self.cfg.bonus.scored_state == "current"  # SC/PC score s_t (else s_{t+1})
         buf: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "act", "logp", "r", "term", "trunc", "next",
-                                                            "vnext", "vstart")}
+                                                            "vnext", "vstart", "vnow")}
         episodes = []
         # PC points of a batch are normalised with the statistics as they stood when its collection
         # began (the first batch: as they stand at its end), so that the background kNN worker can
@@ -265,15 +272,20 @@ class Trainer:
                 a = mean + log_std.exp() * torch.randn(mean.shape, generator=self.gen)
                 logp = log_prob(mean, log_std, a)
             out = threat.step(a.clamp(-1.0, 1.0).numpy())
+            # the victim's view of s_t: its previous next state, or its episode's first one where s_t began it
+            victim_now = out.victim_start_obs if self._victim_obs is None else \
+                np.where(self._victim_fresh[:, None], out.victim_start_obs, self._victim_obs)
             for k, v in (("obs", x.numpy()), ("act", a.numpy()), ("logp", logp.numpy()), ("r", out.reward),
                          ("term", out.terminated), ("trunc", out.truncated), ("next", out.next_obs),
-                         ("vnext", out.victim_next_obs), ("vstart", out.victim_start_obs)):
+                         ("vnext", out.victim_next_obs), ("vstart", out.victim_start_obs), ("vnow", victim_now)):
                 buf[k].append(v)
             if stream:
-                self.bonus.feed(self._normalize(pc_rms[0], out.next_obs),
-                                self._normalize(pc_rms[1], out.victim_next_obs) if self.bonus.feeds_victim else None)
+                states, victim_states = (x.numpy(), victim_now) if current else (
+                    self._normalize(pc_rms[0], out.next_obs), out.victim_next_obs)
+                self.bonus.feed(states, self._normalize(pc_rms[1], victim_states) if self.bonus.feeds_victim else None)
             episodes += out.episodes
             self._obs = out.obs
+            self._victim_obs, self._victim_fresh = out.victim_next_obs, out.terminated | out.truncated
         batch = {k: np.stack(v) for k, v in buf.items()}  # (T, n, ...)
         self.victim_rms.update(batch["vnext"].reshape(T * n, -1))
         batch["episodes"] = episodes
@@ -292,12 +304,14 @@ class Trainer:
             with torch.no_grad():
                 mean, log_std = self.actor(obs)
         obs_rms, victim_rms = batch.get("pc_rms") or (self.obs_rms, self.victim_rms)
+        victim_next = self._normalize(victim_rms, flat(batch["vnext"]))
         if batch.get("streamed"):  # PC has the states already (fed while collecting)
-            next_obs = victim_next = None
+            states = victim_states = None
+        elif self.cfg.bonus.scored_state == "current":  # s_t as the policy saw it (normalised when collected)
+            states, victim_states = flat(batch["obs"]), self._normalize(victim_rms, flat(batch["vnow"]))
         else:
-            next_obs, victim_next = (self._normalize(obs_rms, flat(batch["next"])),
-                                     self._normalize(victim_rms, flat(batch["vnext"])))
-        b = BonusBatch(obs=obs, next_obs=next_obs, victim_next=victim_next,
+            states, victim_states = self._normalize(obs_rms, flat(batch["next"])), victim_next
+        b = BonusBatch(obs=obs, states=states, victim_states=victim_states, victim_next=victim_next,
                        victim_start=self._normalize(self.victim_rms, flat(batch["vstart"])), mean=mean, log_std=log_std)
         return self.bonus(b).reshape(T, n)
 
@@ -329,10 +343,8 @@ class Trainer:
             with torch.no_grad():  # π_behaviour for the mimic; cloned: log_std is a view of a parameter Adam updates
                 old_mean, old_log_std = (t.clone() for t in self.actor(obs))
         tau = self.schedule.tau if self.bonus.active else 0.0
-        # each stream's GAE ran on rewards divided by its return std σ; in raw units (σ·A) the mix
-        # σ_ex·A_ex + τ·σ_in·A_in is, after the per-minibatch normalisation below, A_ex + τ·(σ_in/σ_ex)·A_in
-        weight = tau * (self.ret_in.scale / self.ret_ex.scale if self.cfg.advantage_units == "raw" else 1.0)
-        adv_total = streams["ex"][0] + (weight * streams["in"][0] if "in" in streams else 0.0)
+        adv_total = mix_advantages(streams["ex"][0], streams["in"][0] if "in" in streams else None, tau,
+                                   self.ret_ex.scale, self.ret_in.scale, self.cfg.advantage_units)
         adv_t = torch.from_numpy(adv_total.astype(np.float32))
         stats: dict[str, list[float]] = {k: [] for k in ("loss_pi", "loss_mimic", "approx_kl", "clipfrac", "entropy")}
         for perm in perms:

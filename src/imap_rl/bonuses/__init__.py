@@ -17,6 +17,8 @@ from .knn import knn_distances, particle_bonus
 from .risk import risk_bonus
 
 METHODS: tuple[str, ...] = ("sa-rl", "sc", "pc", "r", "d")
+SCORED_STATES: tuple[str, ...] = ("current", "next")
+"""Choices of ``BonusConfig.scored_state``."""
 
 
 @dataclass
@@ -34,6 +36,11 @@ class BonusConfig:
     pc_background: bool = True
     """PC: search each batch's states against the history in a background thread while they are
     collected, and update the index during the PPO update (same bonuses; faster)."""
+    scored_state: str = "current"
+    """SC/PC: which state of a transition the kNN estimator scores and stores: ``current``, s_t, where
+    the adversary acted, normalised as the policy saw it (the authors' code; terminal states are
+    never scored), or ``next``, s_{t+1} (terminal states included; this project's rule before
+    docs/imap-as-implemented.md)."""
     pc_lists: str = "float32"
     """PC: how the history's IVF index stores its points, float32 or float16 (half the memory; the
     neighbours are re-scored in float32, so the bonuses are the same; which is faster depends on
@@ -45,8 +52,9 @@ class BonusBatch:
     """The inputs a bonus may read, flattened over (T·n) transitions, normalised observations."""
 
     obs: torch.Tensor  # s_t of the adversary (where it acted)
-    next_obs: np.ndarray | None  # s_{t+1} of the adversary (None when PC was fed while collecting)
-    victim_next: np.ndarray | None  # victim's view of s_{t+1}
+    states: np.ndarray | None  # the adversary's states SC/PC score (BonusConfig.scored_state; None when PC was fed)
+    victim_states: np.ndarray | None  # the victim's view of the same states (games' SC/PC)
+    victim_next: np.ndarray | None  # victim's view of s_{t+1} (R)
     victim_start: np.ndarray  # victim's view of its episode's first state
     mean: torch.Tensor | None  # behaviour policy at s_t (computed only for D)
     log_std: torch.Tensor | None
@@ -88,9 +96,9 @@ class IntrinsicBonus:
             est.begin(n)  # type: ignore[union-attr]
         self._streaming = True
 
-    def feed(self, next_obs: np.ndarray, victim_next: np.ndarray | None) -> None:
+    def feed(self, states: np.ndarray, victim_states: np.ndarray | None) -> None:
         for _, source, est in self.coverage:
-            est.feed(next_obs if source == "adversary" else victim_next)  # type: ignore[union-attr]
+            est.feed(states if source == "adversary" else victim_states)  # type: ignore[union-attr]
 
     @property
     def feeds_victim(self) -> bool:
@@ -106,11 +114,11 @@ class IntrinsicBonus:
                 part = est.finish()  # type: ignore[union-attr]
                 out = w * part.astype(np.float64) if out is None else out + w * part
             return out
-        n = len(b.next_obs)
+        n = len(b.obs)
         if self.method in ("sc", "pc"):
             out = np.zeros(n)
             for w, source, est in self.coverage:
-                out += w * est(b.next_obs if source == "adversary" else b.victim_next)
+                out += w * est(b.states if source == "adversary" else b.victim_states)
             return out
         if self.method == "r":
             return risk_bonus(b.victim_next, b.victim_start)
@@ -131,5 +139,5 @@ class IntrinsicBonus:
             self.divergence.load_state_dict(d["divergence"])  # type: ignore[arg-type]
 
 
-__all__ = ["METHODS", "BonusBatch", "BonusConfig", "Divergence", "IntrinsicBonus", "PolicyCoverage",
+__all__ = ["METHODS", "SCORED_STATES", "BonusBatch", "BonusConfig", "Divergence", "IntrinsicBonus", "PolicyCoverage",
            "StateCoverage", "knn_distances", "particle_bonus", "risk_bonus"]
