@@ -41,16 +41,18 @@ def test_duplicate_points_count_as_neighbours_not_self():
     assert b[0] == pytest.approx(0.0, abs=1e-6)
 
 
-def test_state_coverage_uses_batch_plus_recent_fifo():
+def test_state_coverage_uses_the_most_recent_states_batch_included():
     rng = np.random.default_rng(2)
     sc = StateCoverage(4, k=3, recent=50)
     seen = []
     for _ in range(4):
         batch = rng.normal(size=(30, 4)).astype(np.float32)
-        recent = np.concatenate(seen)[-50:] if seen else np.zeros((0, 4), np.float32)
-        ref = np.concatenate([batch, recent])
+        earlier = np.concatenate(seen)[-20:] if seen else np.zeros((0, 4), np.float32)  # 50 - 30 older states
+        ref = np.concatenate([batch, earlier])
         np.testing.assert_allclose(sc(batch), brute_force_bonus(batch, ref, np.arange(30), 3), rtol=1e-4, atol=1e-5)
         seen.append(batch)
+    big = rng.normal(size=(80, 4)).astype(np.float32)  # a batch larger than the FIFO: its own reference
+    np.testing.assert_allclose(sc(big), brute_force_bonus(big, big, np.arange(80), 3), rtol=1e-4, atol=1e-5)
 
 
 def test_policy_coverage_is_whole_capped_history_exact_and_ivf():

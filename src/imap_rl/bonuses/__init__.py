@@ -28,7 +28,7 @@ class BonusConfig:
     k: int = 10
     """Neighbours of the kNN particle estimator."""
     sc_recent: int = 10_000
-    """SC: FIFO of the most recent states added to the current batch."""
+    """SC: FIFO of the most recent states, the current batch included (the authors' cache of 10^4)."""
     pc_capacity: int = 1_000_000
     """PC: history cap (reference choices 1e4 … 3e6)."""
     xi: float = 0.5

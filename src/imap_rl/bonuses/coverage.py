@@ -1,6 +1,6 @@
 """State-coverage (SC) and policy-coverage (PC) bonuses: kNN particle entropy over a reference set.
 
-* SC: Y = the current batch plus a small FIFO of the most recent states (10,000).
+* SC: Y = the most recent states, the current batch included (a FIFO of 10,000).
 * PC: Y = every state seen so far (the current batch included), a FIFO capped at
   ``capacity`` (reference up to 3·10^6).
 
@@ -37,17 +37,18 @@ STREAM_FROM = 0
 
 
 class StateCoverage:
-    """SC: entropy of the current state distribution (batch + recent FIFO)."""
+    """SC: entropy of the current state distribution, over the ``recent`` most recent states (the
+    current batch included, as the authors' 10^4-state cache holds it; a batch larger than that
+    is its own reference set)."""
 
     def __init__(self, dim: int, k: int = 10, recent: int = 10_000):
         self.k = k
         self.recent = StateBuffer(recent, dim)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        reference = np.concatenate([points, self.recent.view()]) if self.recent.size else points
-        bonus = particle_bonus(points, reference, self.k)
         self.recent.add(points)
-        return bonus
+        reference = self.recent.view() if len(points) <= self.recent.capacity else points
+        return particle_bonus(points, reference, self.k)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.recent.state_dict()
