@@ -61,11 +61,12 @@ def test_same_seed_same_metrics(tmp_path, method):
 
 
 def test_run_dir_contents(tmp_path):
-    run, result = attack(tiny(snapshot_every=1), run_dir=tmp_path / "r")
-    names = {p.name for p in run.path.iterdir()}
+    res = attack(tiny(snapshot_every=1), run_dir=tmp_path / "r")
+    run, result = res.run_dir, res.evaluation
+    names = {p.name for p in run.iterdir()}
     assert {"config.json", "metrics.csv", "tb", "checkpoint.pt", "adversary.pt", "evaluation.json", "snapshots"} <= names
-    assert any((run.path / "tb").iterdir()) and len(list((run.path / "snapshots").iterdir())) == 1
-    cfg = json.loads((run.path / "config.json").read_text())
+    assert any((run / "tb").iterdir()) and len(list((run / "snapshots").iterdir())) == 1
+    cfg = json.loads((run / "config.json").read_text())
     assert cfg["format"] == "imap-rl/attack-run" and cfg["config"]["method"] == "pc" and "mujoco" in cfg["versions"]
     assert set(result["results"]) == {"none", "random", "adversary"}
 
@@ -107,13 +108,13 @@ def test_resume_rejects_foreign_and_unreadable_dirs(tmp_path):
     with pytest.raises(ImapError, match="cannot read"):
         attack(resume=foreign)
     assert sorted(p.name for p in foreign.iterdir()) == ["config.json"]
-    run, _ = attack(tiny(), run_dir=tmp_path / "ok")
-    (run.path / "evaluation.json").unlink()  # as if killed before the end
-    before = {p.name: p.stat().st_mtime_ns for p in run.path.iterdir()}
-    (run.path / "checkpoint.pt").write_bytes(b"garbage")
+    run = attack(tiny(), run_dir=tmp_path / "ok").run_dir
+    (run / "evaluation.json").unlink()  # as if killed before the end
+    before = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
+    (run / "checkpoint.pt").write_bytes(b"garbage")
     with pytest.raises(ImapError, match="checkpoint .* is unreadable"):
-        attack(resume=run.path)
-    after = {p.name: p.stat().st_mtime_ns for p in run.path.iterdir() if p.name != "checkpoint.pt"}
+        attack(resume=run)
+    after = {p.name: p.stat().st_mtime_ns for p in run.iterdir() if p.name != "checkpoint.pt"}
     assert after == {k: v for k, v in before.items() if k != "checkpoint.pt"}
 
 
@@ -161,8 +162,9 @@ def test_cli_bad_input_exit_code(tmp_path):
 
 
 def test_evaluate_reloads_a_trained_adversary(tmp_path):
-    run, result = attack(tiny(eval_episodes=3, eval_envs=3), run_dir=tmp_path / "r")
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "3",
+    res = attack(tiny(eval_episodes=3, eval_envs=3), run_dir=tmp_path / "r")
+    run, result = res.run_dir, res.evaluation
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run), "--episodes", "3",
                         "--envs", "3", "--out", str(tmp_path / "e.json")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     again = json.loads((tmp_path / "e.json").read_text())
@@ -170,21 +172,21 @@ def test_evaluate_reloads_a_trained_adversary(tmp_path):
     assert math.isfinite(again["results"]["none"]["summary"]["mean"])
     # --attack picks rows, also with --adversary; without --episodes / --envs the run's own (3 and 3) replay its
     # final evaluation's episodes
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path),
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run),
                         "--attack", "adversary", "--out", str(tmp_path / "a.json")],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     only = json.loads((tmp_path / "a.json").read_text())["results"]
     assert list(only) == ["adversary"] and only["adversary"]["returns"] == result["results"]["adversary"]["returns"]
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "3",
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run), "--episodes", "3",
                         "--attack", "zoo", "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "unknown attack zoo" in p.stderr and not (tmp_path / "bad.json").exists(), p.stderr
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run.path), "--episodes", "0",
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run), "--episodes", "0",
                         "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "--episodes must be ≥ 1, got 0" in p.stderr and not (tmp_path / "bad.json").exists()
     # a run that skipped its evaluation: the default number of episodes, not none
-    run0, _ = attack(tiny(eval_episodes=0), run_dir=tmp_path / "r0")
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run0.path), "--attack", "adversary",
+    run0 = attack(tiny(eval_episodes=0), run_dir=tmp_path / "r0").run_dir
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run0), "--attack", "adversary",
                         "--envs", "8", "--out", str(tmp_path / "z.json")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "z.json").read_text())["results"]["adversary"]["summary"]["episodes"] == 50
@@ -196,7 +198,7 @@ def test_adversary_learns_to_break_the_zoo_hopper(tmp_path, zoo, method):
     mujoco 4.0.1: SA-RL 36 %, IMAP-PC 43 % of clean; random noise does not hurt this victim)."""
     cfg = AttackConfig(task="hopper", victim="zoo:PPO/hopper", method=method, steps=4096 * 60, envs=32,
                        steps_per_update=4096, seed=0, eval_episodes=20, eval_envs=10, ppo=PPOConfig(minibatch=512))
-    _, result = attack(cfg, run_dir=tmp_path / "r")
+    result = attack(cfg, run_dir=tmp_path / "r").evaluation
     s = {k: v["summary"]["mean"] for k, v in result["results"].items()}
     assert s["adversary"] < 0.7 * s["none"], s
     assert s["adversary"] < s["random"] - 500, s

@@ -60,7 +60,7 @@ def test_carry_drops_histories_and_resumes_in_a_fresh_checkout(tmp_path, monkeyp
     shutil.rmtree(tmp_path / "runs")
     assert grid.restore_carry("t", "pc-run")
     assert not grid.restore_carry("t", "pc-run")  # never over an existing run directory
-    _, result = attack(resume=run_dir)
+    result = attack(resume=run_dir).evaluation
     assert [r["update"] for r in rows(run_dir / "metrics.csv")] == ["1", "2", "3"]
     assert json.loads((run_dir / "evaluation.json").read_text())["results"]["adversary"]["returns"]
     grid.carry_all("t")  # finished: its record replaces the carry folder
@@ -116,7 +116,7 @@ def test_game_attack_and_its_learning_curve(tmp_path, monkeypatch, zoo):
     run_dir = tmp_path / "runs" / "g" / "ysnp-pc-br-s0"
     cfg = AttackConfig(task="you-shall-not-pass", method="pc", schedule="br", steps=1024, envs=4, steps_per_update=512,
                        eval_episodes=4, eval_envs=4, snapshot_every=1, ppo=PPOConfig(minibatch=256, epochs=1))
-    _, result = attack(cfg, run_dir=run_dir)
+    result = attack(cfg, run_dir=run_dir).evaluation
     m = rows(run_dir / "metrics.csv")
     assert [int(r["step"]) for r in m] == [512, 1024] and all(0 <= float(r["asr"]) <= 1 for r in m if r["episodes"] != "0")
     assert float(m[-1]["r_in"]) != 0.0  # the coverage bonus reaches the adversary

@@ -14,3 +14,24 @@ if not _os.environ.get("DISPLAY"):
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"
+
+#: The public Python API, imported on first use (``import imap_rl`` stays light for the CLI):
+#: ``from imap_rl import attack, AttackConfig, load_victim``.
+_API = {
+    "attack": "attack", "AttackResult": "attack", "Summary": "attack",
+    "AttackConfig": "trainer", "PPOConfig": "ppo", "BonusConfig": "bonuses",
+    "evaluate": "evaluate", "EvaluateConfig": "evaluate",
+    "Victim": "victims", "load_victim": "victims", "Task": "tasks",
+    "StudySpec": "study", "run_study": "study", "report": "report",
+}
+__all__ = [*_API, "__version__"]
+
+
+def __getattr__(name: str):  # PEP 562: lazy public API
+    if name in _API:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_API[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'imap_rl' has no attribute {name!r}")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -10,43 +11,124 @@ from .errors import ImapError
 from .evaluate import evaluate_adversary, versions
 from .io import atomic_write_json
 from .rundir import RunDir, default_run_path
+from .tasks import Task
 from .trainer import METRIC_FIELDS, AttackConfig, Trainer, build_training_threat
+from .victims import Victim
 
 UpdateFn = Callable[[dict[str, float], AttackConfig], None]
 EvalProgressFn = Callable[[str, int], Callable[[int], None]]
 
 
-def _tensorboard(run: RunDir, purge_step: int | None) -> Any:
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # pragma: no cover - tensorboard is a dependency
-        return None
-    return SummaryWriter(log_dir=str(run.tb_path), purge_step=purge_step)
+@dataclass(frozen=True)
+class Summary:
+    """The victim under one attack: mean return over the evaluation episodes (games: ASR too)."""
+
+    mean: float
+    std: float
+    episodes: int
+    asr: float | None = None
+    """Games: adversary wins / episodes."""
+    asr_ci95: tuple[float, float] | None = None
+
+    @classmethod
+    def from_results(cls, results: dict[str, Any], name: str) -> Summary | None:
+        if name not in results:
+            return None
+        s = results[name]["summary"]
+        ci = s.get("asr_ci95")
+        return cls(float(s["mean"]), float(s["std"]), int(s["episodes"]), s.get("asr"), tuple(ci) if ci else None)
 
 
-def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resume: Path | None = None,
-           on_update: UpdateFn | None = None, eval_progress: EvalProgressFn | None = None,
-           on_start: Callable[[RunDir, AttackConfig, int], None] | None = None) -> tuple[RunDir, dict[str, Any]]:
-    """Train (or resume) an attack and evaluate the victim under it. Returns (run dir, evaluation)."""
+@dataclass(frozen=True)
+class AttackResult:
+    """What :func:`attack` returns: where the run lives and the victim's final evaluation."""
+
+    run_dir: Path
+    config: AttackConfig
+    victim: str
+    """The victim's description (loader, file, sha256 where known)."""
+    eps: float | None
+    clean: Summary | None
+    """No attack (games: a do-nothing opponent)."""
+    random: Summary | None
+    adversary: Summary | None
+    evaluation: dict[str, Any] = field(repr=False)
+    """The whole evaluation record, as in ``evaluation.json``."""
+
+    @property
+    def relative(self) -> float | None:
+        """Victim return under the adversary / clean return (single-agent tasks)."""
+        if self.clean is None or self.adversary is None or not self.clean.mean:
+            return None
+        return self.adversary.mean / self.clean.mean
+
+
+def attack(config: AttackConfig | None = None, *, task: str | Task | None = None, victim: str | Victim | None = None,
+           run_dir: Path | str | None = None, resume: Path | str | None = None, on_update: UpdateFn | None = None,
+           eval_progress: EvalProgressFn | None = None,
+           on_start: Callable[[RunDir, AttackConfig, int], None] | None = None, **options: Any) -> AttackResult:
+    """Train (or resume) an adversary against a frozen victim and evaluate the victim under it.
+
+    ``config`` holds every setting (:class:`AttackConfig`); ``task``, ``victim`` and any other
+    ``AttackConfig`` field given as a keyword replace its values. ``task`` is a task name or a
+    :class:`~imap_rl.tasks.Task` (``Task.from_env`` wraps a Gymnasium env factory), ``victim`` a
+    victim spec or a :class:`~imap_rl.victims.Victim` object. ``resume`` continues the run in that
+    directory from its last checkpoint (a run whose victim or task was a Python object needs the
+    object passed again).
+    """
     if resume is not None:
-        run, header = RunDir.open(resume)
+        if config is not None or options:
+            given = ["config"] * (config is not None) + sorted(options)
+            raise ImapError(f"resume: {', '.join(given)} cannot be changed on a resumed run (its settings are in "
+                            f"{Path(resume) / 'config.json'})")
+        run, header = RunDir.open(Path(resume))
         try:
             cfg = AttackConfig.from_dict(header["config"])
         except (KeyError, TypeError) as exc:
             raise ImapError(f"--resume: {run.config_path} holds no valid attack config: {exc}") from exc
-        cfg.validate()
-        if run.evaluation_path.exists():  # already finished: nothing to train or evaluate
-            return run, json.loads(run.evaluation_path.read_text())
-        state = run.load_checkpoint()
-        threat = build_training_threat(cfg)
-    else:
-        cfg = cfg or AttackConfig()
-        cfg.validate()
-        threat = build_training_threat(cfg)  # loads the victim: fails before anything is written
-        run = RunDir.create(run_dir or default_run_path(cfg.task, cfg.victim, cfg.method, cfg.schedule, cfg.seed),
+        cfg = _with_objects(cfg, task, victim)
+        with run.lock():
+            cfg.validate()
+            if run.evaluation_path.exists():  # already finished: nothing to train or evaluate
+                return _result(run, cfg, json.loads(run.evaluation_path.read_text()))
+            state = run.load_checkpoint()
+            threat = build_training_threat(cfg)
+            return _train_and_evaluate(run, cfg, threat, state, on_update, eval_progress, on_start)
+    cfg = replace(config or AttackConfig(), **options) if options else (config or AttackConfig())
+    cfg = _with_objects(cfg, task, victim)
+    cfg.validate()
+    threat = build_training_threat(cfg)  # loads the victim: fails before anything is written
+    try:
+        run = RunDir.create(Path(run_dir) if run_dir else default_run_path(cfg.task_name, cfg.victim_name, cfg.method,
+                                                                           cfg.schedule, cfg.seed),
                             {"config": cfg.to_dict(), "victim": threat.victim.description, "versions": versions(),
                              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-        state = None
+    except BaseException:
+        threat.close()
+        raise
+    with run.lock():
+        return _train_and_evaluate(run, cfg, threat, None, on_update, eval_progress, on_start)
+
+
+def _with_objects(cfg: AttackConfig, task: str | Task | None, victim: str | Victim | None) -> AttackConfig:
+    changes: dict[str, Any] = {}
+    if task is not None:
+        changes["task"] = task
+    if victim is not None:
+        changes["victim"] = victim
+    return replace(cfg, **changes) if changes else cfg
+
+
+def _result(run: RunDir, cfg: AttackConfig, evaluation: dict[str, Any]) -> AttackResult:
+    results = evaluation.get("results", {})
+    return AttackResult(run.path, cfg, str(evaluation.get("victim", "")), evaluation.get("eps"),
+                        Summary.from_results(results, "none"), Summary.from_results(results, "random"),
+                        Summary.from_results(results, "adversary"), evaluation)
+
+
+def _train_and_evaluate(run: RunDir, cfg: AttackConfig, threat: Any, state: dict[str, Any] | None,
+                        on_update: UpdateFn | None, eval_progress: EvalProgressFn | None,
+                        on_start: Callable[[RunDir, AttackConfig, int], None] | None) -> AttackResult:
     trainer = None
     try:
         trainer = Trainer(cfg, threat)
@@ -64,7 +146,15 @@ def attack(cfg: AttackConfig | None = None, *, run_dir: Path | None = None, resu
     result = evaluate_adversary(cfg, trainer.adversary(), progress=eval_progress)
     result["run_dir"] = str(run.path)
     atomic_write_json(run.evaluation_path, result)
-    return run, result
+    return _result(run, cfg, result)
+
+
+def _tensorboard(run: RunDir, purge_step: int | None) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # pragma: no cover - tensorboard is a dependency
+        return None
+    return SummaryWriter(log_dir=str(run.tb_path), purge_step=purge_step)
 
 
 def _train(trainer: Trainer, run: RunDir, cfg: AttackConfig, on_update: UpdateFn | None) -> None:

@@ -224,14 +224,15 @@ def attack(
             bar.update(state["tid"], completed=row["step"],
                        description=f"{state['name']} · {row['fps']:.0f} steps/s · {score} · τ {row['tau']:.2f}")
 
-        run, result = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update,
-                                 eval_progress=_episode_bars(bar, "evaluate"), on_start=on_start)
+        outcome = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update,
+                             eval_progress=_episode_bars(bar, "evaluate"), on_start=on_start)
+    result = outcome.evaluation
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     c = result["config"]
     where = f" · ε={result['eps']} ({c['norm']}, {c['threat']})" if result["eps"] is not None else ""
     console.print(_results_table(f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']}{where}",
                                  result["results"], clean))
-    console.print(f"run directory: {run.path}")
+    console.print(f"run directory: {outcome.run_dir}")
 
 
 @app.command()

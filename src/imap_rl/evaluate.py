@@ -200,7 +200,7 @@ def versions() -> dict[str, str]:
 SIM_BACKENDS = ("direct", "gymnasium")
 
 
-def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat: str = "observation",
+def make_threat(task_name: Any, victim_spec: Any, n_envs: int, *, threat: str = "observation",
                 eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
                 deterministic: bool = True, seed: int = 0, render_mode: str | None = None,
                 sim_threads: int = 1, sim_backend: str = "direct") -> SlotThreat:
@@ -211,7 +211,7 @@ def make_threat(task_name: str, victim_spec: str | None, n_envs: int, *, threat:
     from .victims import load_victim
 
     task = resolve_task(task_name)
-    victim = load_victim(victim_spec or task.default_victim, task)
+    victim = load_victim(victim_spec if victim_spec is not None else task.default_victim, task)
     rng = np.random.default_rng(seed)
     if task.is_game:
         from .threats.opponent import OpponentThreat

@@ -20,7 +20,11 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
+import socket
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +53,7 @@ class RunDir:
     @classmethod
     def create(cls, path: Path, header: dict[str, Any]) -> "RunDir":
         path = Path(path)
-        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        if path.exists() and (not path.is_dir() or any(p.name != ".lock" for p in path.iterdir())):
             raise ImapError(f"run directory {path} already exists and is not empty; use --resume {path} "
                             "to continue it or choose another --run-dir")
         run = cls(path)
@@ -72,6 +76,30 @@ class RunDir:
         if header.get("version", 0) > VERSION:
             raise ImapError(f"--resume: run format version {header['version']} is newer than this imap-rl ({VERSION})")
         return run, header
+
+    lock_path = property(lambda self: self.path / ".lock")
+
+    @contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold the run directory for this process: a second process (another ``attack --resume``, a
+        second sweep) fails at once, naming the holder. The lock is the kernel's (``flock``), so
+        it is released when the holder ends, however it ends."""
+        import fcntl
+
+        self.path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+                raise ImapError(f"run directory {self.path} is in use by {holder}; wait for it to end "
+                                "(or stop it) before running this one") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
 
     # ------------------------------------------------------------- checkpoint
     def save_checkpoint(self, state: dict[str, Any]) -> None:

@@ -11,7 +11,7 @@ import copy
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -37,18 +37,24 @@ from .ppo import (
     policy_loss,
 )
 from .schedules import SCHEDULES, Schedule
-from .tasks import resolve_task
+from .tasks import Task, resolve_task
 from .threats import THREATS, SlotThreat, ThreatEnv
+from .victims import Victim
+
+#: How a run records a task or victim that was given as a Python object (not resumable by name).
+OBJECT = "object:"
 
 
 @dataclass
 class AttackConfig:
     """Everything that defines an attack run (the CLI's defaults come from here)."""
 
-    task: str = "hopper"
-    """Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."""
-    victim: str | None = None
-    """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper)."""
+    task: str | Task = "hopper"
+    """Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend (library
+    calls: also a :class:`~imap_rl.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
+    victim: str | Victim | None = None
+    """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper); library
+    calls: also a :class:`~imap_rl.victims.Victim` object."""
     method: str = "pc"
     """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."""
     schedule: str = "const"
@@ -112,7 +118,24 @@ class AttackConfig:
     def updates(self) -> int:
         return self.steps // self.steps_per_update
 
+    @property
+    def task_name(self) -> str:
+        return self.task if isinstance(self.task, str) else f"{OBJECT}{self.task.name}"
+
+    @property
+    def victim_name(self) -> str | None:
+        return self.victim if self.victim is None or isinstance(self.victim, str) else \
+            f"{OBJECT}{getattr(self.victim, 'description', type(self.victim).__name__)}"
+
     def validate(self) -> None:
+        for what, name in (("task", self.task_name), ("victim", self.victim_name)):
+            if name is not None and name.startswith(OBJECT):
+                if isinstance(getattr(self, what), str):
+                    raise ImapError(f"this run's {what} was a Python object given to imap_rl.attack() ({name[len(OBJECT):]}); "
+                                    f"resume it from Python: attack(resume=RUN_DIR, {what}=<the same object>)")
+                if self.workers != 1:
+                    raise ImapError(f"--workers must be 1 when the {what} is a Python object (it is not sent to "
+                                    "worker processes)")
         task = resolve_task(self.task)
         methods = ("ap-marl", *(m for m in METHODS if m != "sa-rl")) if task.is_game else METHODS  # games: ap-marl is the bonus-free baseline
         if self.method not in methods:
@@ -165,7 +188,9 @@ class AttackConfig:
             raise ImapError(f"--eval-episodes must be ≥ 0, got {self.eval_episodes}")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """JSON-ready; a task or victim given as a Python object is recorded by name, ``object:<name>``."""
+        plain = replace(self, task=self.task_name, victim=self.victim_name)
+        return asdict(plain)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> AttackConfig:

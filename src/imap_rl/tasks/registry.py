@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import mujoco
@@ -61,6 +61,48 @@ class Task:
 
     def surrogate_reward(self, vx: np.ndarray | float) -> np.ndarray:
         return self.vel_coef * np.asarray(vx, dtype=np.float64) + self.alive_coef
+
+    @staticmethod
+    def from_env(make_env: Callable[[], gym.Env], *, name: str, eps: float, vel_coef: float = -1.0,
+                 alive_coef: float = 0.0, velocity: Callable[[dict[str, Any]], float] | None = None,
+                 default_victim: str = "") -> Task:
+        """A task over any Gymnasium env with a flat Box observation and action (the observation and
+        action threats; simulated with ``env.step``). The adversary's black-box reward per step is
+        ``vel_coef·v + alive_coef`` with ``v = velocity(info)`` (default: ``info["x_velocity"]``, which
+        Gymnasium's MuJoCo envs report); the episode limit is the env's own."""
+        env = make_env()
+        try:
+            obs_space, act_space = env.observation_space, env.action_space
+            if not (isinstance(obs_space, gym.spaces.Box) and isinstance(act_space, gym.spaces.Box)
+                    and len(obs_space.shape) == 1 and len(act_space.shape) == 1):
+                raise ImapError(f"Task.from_env({name}): needs flat Box observation and action spaces, got "
+                                f"{obs_space} and {act_space}")
+            limit = env.spec.max_episode_steps if env.spec is not None and env.spec.max_episode_steps else 10**9
+        finally:
+            env.close()
+        return EnvTask(name, f"{name}-custom", obs_space.shape[0], act_space.shape[0], eps=eps, vel_coef=vel_coef,
+                       alive_coef=alive_coef, max_episode_steps=limit, default_victim=default_victim,
+                       factory=make_env, velocity=velocity)
+
+
+@dataclass(frozen=True)
+class EnvTask(Task):
+    """A :class:`Task` built by :meth:`Task.from_env` from a user's env factory."""
+
+    factory: Callable[[], gym.Env] | None = None
+    velocity: Callable[[dict[str, Any]], float] | None = None
+
+    def make_env(self, render_mode: str | None = None) -> gym.Env:
+        assert self.factory is not None
+        return self.factory()
+
+    def forward_velocity(self, info: dict[str, Any]) -> float:  # type: ignore[override]
+        if self.velocity is not None:
+            return float(self.velocity(info))
+        if "x_velocity" not in info:
+            raise ImapError(f"task {self.name}: its env reports no info['x_velocity']; give Task.from_env a "
+                            "velocity=... function (the adversary's black-box reward reads it)")
+        return float(info["x_velocity"])
 
 
 TASKS: dict[str, Task] = {t.name: t for t in [
@@ -113,7 +155,9 @@ def get_task(name: str) -> Task:
     return TASKS[key]
 
 
-def resolve_task(name: str) -> Task | GameTask:
-    """A single-agent task or a game by name."""
+def resolve_task(name: str | Task | GameTask) -> Task | GameTask:
+    """A single-agent task or a game by name (a task object is returned as it is)."""
+    if not isinstance(name, str):
+        return name
     game = _GAME_SPELLINGS.get(_key(name))
     return GAME_TASKS[game] if game else get_task(name)

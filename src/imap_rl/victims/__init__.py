@@ -49,8 +49,15 @@ def _read(path: str) -> bytes:
     return p.read_bytes()
 
 
-def load_victim(spec: str, task: Task | GameTask | None = None, *, zoo_dir: Path | None = None) -> Victim:
-    """Resolve a victim spec (see module doc) and check it fits ``task``."""
+def load_victim(spec: str | Victim, task: Task | GameTask | None = None, *, zoo_dir: Path | None = None) -> Victim:
+    """Resolve a victim spec (see module doc) and check it fits ``task`` (a Victim object is checked and returned)."""
+    if not isinstance(spec, str):
+        victim = spec
+        name = getattr(victim, "description", type(victim).__name__)
+        for attr in ("obs_dim", "act_dim", "obs_clip", "reset", "normalize", "act"):
+            if not hasattr(victim, attr):
+                raise ImapError(f"victim object {name} lacks '{attr}' (see imap_rl.victims.Victim)")
+        return _check_fits(victim, name, task)
     scheme, sep, rest = spec.partition(":")
     if not sep:
         raise ImapError(f"victim spec '{spec}' needs a scheme, e.g. zoo:PPO/hopper or builtin:hopper "
@@ -99,6 +106,10 @@ def load_victim(spec: str, task: Task | GameTask | None = None, *, zoo_dir: Path
             victim = load_onnx(Path(rest), task.obs_dim, task.act_dim)
         else:
             victim = _load_python(rest, task)
+    return _check_fits(victim, spec, task)
+
+
+def _check_fits(victim: Victim, spec: str, task: Task | GameTask | None) -> Victim:
     if task is not None and victim.obs_dim != task.obs_dim:
         raise ImapError(f"victim {spec} expects {victim.obs_dim}-dim observations, but task {task.name} "
                         f"gives {task.obs_dim}")
