@@ -279,6 +279,105 @@ def render(
     console.print(f"wrote {out}: {len(frames)} frames, {label}, " + ", ".join(f"{k} {v}" for k, v in info.items()))
 
 
+@app.command()
+@user_errors
+def sweep(
+    spec: Path = typer.Argument(..., help="Study spec (TOML): [study] name, tasks, victims, attacks, seeds, steps; [options] shared AttackConfig fields."),
+    dir: Path = typer.Option(..., "--dir", help="Study folder: every cell is an attack run directory in DIR/runs/<cell>; rerun the same command to resume."),
+    backend: str = typer.Option("ray", help="ray (embedded on this machine, or --address of a cluster) or local (a process pool)."),
+    address: Optional[str] = typer.Option(None, help="Ray cluster address HOST:PORT (default: start Ray on this machine)."),
+    cpus_per_cell: float = typer.Option(1.0, help="CPUs each cell asks for (Ray resources; local: cells side by side = CPUs / this)."),
+    parallel: Optional[int] = typer.Option(None, help="Cells side by side (default: CPUs / --cpus-per-cell)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Check the spec and list its cells; run nothing."),
+) -> None:
+    """Run a robustness study: every task × victim × attack × seed × budget of SPEC as one attack run each."""
+    from .study import StudySpec, run_study
+
+    study = StudySpec.from_toml(spec)
+    if dry_run:
+        cells = study.cells()
+        for c in cells:
+            console.print(c.name, highlight=False)
+        console.print(f"{len(cells)} cells")
+        return
+    show = _study_progress()
+    try:
+        result = run_study(study, dir, backend=backend, address=address, cpus_per_cell=cpus_per_cell,
+                           parallel=parallel, progress=show)
+    finally:
+        show.close()
+    table = Table(title=f"study {study.name} · {dir}")
+    for col in ("cell", "status", "minutes", "error"):
+        table.add_column(col, overflow="fold")
+    for o in result.outcomes:
+        colour = {"failed": "red", "done": "green"}.get(o.status, "")
+        table.add_row(o.name, f"[{colour}]{o.status}[/]" if colour else o.status,
+                      f"{o.seconds / 60:.1f}" if o.seconds else "", o.error or "")
+    console.print(table)
+    if result.failed:
+        raise ImapError(f"{len(result.failed)} of {len(result.outcomes)} cells failed (listed above); the others "
+                        "are kept: fix the cause and run the same command again")
+
+
+class _study_progress:
+    """The sweep's live view: a panel on a terminal, one line per change (and every 60 s) elsewhere."""
+
+    def __init__(self) -> None:
+        self.live = None
+        self.last_line = ""
+        self.last_time = 0.0
+        if err_console.is_terminal:
+            from rich.live import Live
+
+            self.live = Live(console=err_console, refresh_per_second=2, transient=False)
+            self.live.start()
+
+    def __call__(self, s: dict[str, Any]) -> None:
+        eta = "" if s["eta"] is None else f" · ETA {_hms(s['eta'])}"
+        head = (f"cells {s['done']}/{s['cells']} done · {len(s['running'])} running · {len(s['failed'])} failed · "
+                f"{s['pending']} pending · steps {s['steps'] / 1e6:.2f}M/{s['total_steps'] / 1e6:.2f}M{eta}")
+        if self.live is not None:
+            table = Table(title=head, title_justify="left")
+            table.add_column("running cell", overflow="fold")
+            table.add_column("steps", justify="right")
+            for name in s["running"]:
+                table.add_row(name, f"{s['cell_steps'][name] / 1e6:.2f}M / {s['cell_total'][name] / 1e6:.2f}M")
+            for name, err in s["failed"].items():
+                table.add_row(f"[red]{name}[/]", f"[red]failed: {err}[/]")
+            self.live.update(table)
+            return
+        now = time.monotonic()
+        if head != self.last_line or now - self.last_time > 60 or s["final"]:
+            print(f"sweep: {head}", file=sys.stderr, flush=True)
+            self.last_line, self.last_time = head, now
+
+    def close(self) -> None:
+        if self.live is not None:
+            self.live.stop()
+
+
+def _hms(seconds: float) -> str:
+    seconds = int(seconds)
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+@app.command()
+@user_errors
+def report(
+    paths: list[Path] = typer.Argument(..., help="Study folders (imap-rl sweep --dir), attack run directories, or folders of them."),
+    out: Path = typer.Option(..., help="Report folder: table.md/.csv/.json/.tex, curves-*.png, bars-*.png, videos/, index.html."),
+    videos: bool = typer.Option(True, "--videos/--no-videos", help="Render one episode per victim under its strongest attack (GIF)."),
+) -> None:
+    """The paper-style table (victim rows × attack columns, mean over seeds with bootstrap 95 % intervals), curves and one HTML page."""
+    from .report import report as make_report
+
+    rep = make_report(paths, out, videos=videos)
+    console.print((out / "table.md").read_text(), highlight=False)
+    if rep.unfinished:
+        err_console.print(f"{len(rep.unfinished)} unfinished runs left out (listed in table.md)")
+    console.print(f"wrote {len(rep.files)} files to {out} (open {out / 'index.html'})")
+
+
 @zoo_app.command("list")
 @user_errors
 def zoo_list(zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory to look in first.")) -> None:

@@ -101,6 +101,22 @@ class RunDir:
         finally:
             os.close(fd)  # releases the lock
 
+    def is_locked(self) -> bool:
+        """Whether a process holds this run directory now (see :meth:`lock`)."""
+        import fcntl
+
+        try:
+            fd = os.open(self.lock_path, os.O_RDONLY)
+        except OSError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            return False
+        except BlockingIOError:
+            return True
+        finally:
+            os.close(fd)
+
     # ------------------------------------------------------------- checkpoint
     def save_checkpoint(self, state: dict[str, Any]) -> None:
         buf = io.BytesIO()

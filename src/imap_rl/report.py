@@ -1,0 +1,563 @@
+"""``imap-rl report``: the paper-style table, learning curves, bar charts and one HTML page.
+
+Input: study folders (``imap-rl sweep --dir``) and/or attack run directories. Output, in ``--out``
+(the names are fixed so that other tools can read them)::
+
+    table.md  table.csv  table.json  table.tex   victim rows × attack columns
+    curves-<group>.png                           victim return (games: ASR) vs adversary steps
+    bars-<group>.png                             the table as bars with their intervals
+    videos/<victim>.gif                          one episode under the row's strongest attack
+    index.html                                   all of it in one self-contained page
+
+A *group* is one task × threat × ε × norm: runs that differ in any of these are never put in one
+table; each group gets its own clearly labelled table (and ``table.json`` names them per row).
+Each cell is the mean over seeds (the replication unit) of the victim's mean evaluation return
+(games: ASR), with a percentile-bootstrap 95 % interval over seeds (scipy, 10,000 resamples,
+fixed seed; one seed: the interval is that seed's value). The strongest attack of a row is bold.
+"""
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+import math
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ImapError
+from .io import atomic_write_bytes, atomic_write_json
+from .rundir import RUN_FORMAT, RunDir, slug
+
+#: Column order of the table (attacks not listed come after, alphabetically).
+ATTACK_ORDER = ("none", "random", "zoo", "sa-rl", "ap-marl", "sc", "pc", "r", "d")
+BOOTSTRAP_RESAMPLES = 10_000
+FILES = ("table.md", "table.csv", "table.json", "table.tex", "index.html")
+
+
+@dataclass
+class Run:
+    """One finished attack run, as the report reads it."""
+
+    path: Path
+    config: dict[str, Any]
+    evaluation: dict[str, Any]
+
+    @property
+    def group(self) -> tuple[str, str, float | None, str]:
+        c = self.config
+        game = _is_game(c["task"])
+        return (c["task"], "opponent" if game else c["threat"], self.eps, "-" if game else c["norm"])
+
+    @property
+    def eps(self) -> float | None:
+        e = self.evaluation.get("eps")
+        return None if e is None else float(e)
+
+    @property
+    def victim(self) -> str:
+        return self.config.get("victim") or f"default ({self.config['task']})"
+
+    @property
+    def attack(self) -> str:
+        from .study import attack_label
+
+        return attack_label(self.config["method"], self.config["schedule"])
+
+    @property
+    def metric(self) -> str:
+        return "asr" if self.group[1] == "opponent" else "return"
+
+    def value(self, name: str) -> float | None:
+        r = self.evaluation.get("results", {}).get(name)
+        if r is None:
+            return None
+        s = r["summary"]
+        return float(s["asr"] if self.metric == "asr" else s["mean"])
+
+
+def _is_game(task: str) -> bool:
+    from .tasks import resolve_task
+
+    try:
+        return resolve_task(task).is_game
+    except ImapError:
+        return False
+
+
+def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
+    """Finished runs under ``paths`` (study folders, run directories, or folders of run directories)
+    and the unfinished ones (no evaluation.json) found on the way."""
+    finished: list[Run] = []
+    unfinished: list[Path] = []
+    seen: set[Path] = set()
+
+    def visit(run_path: Path) -> None:
+        real = run_path.resolve()
+        if real in seen:
+            return
+        seen.add(real)
+        try:
+            header = json.loads((run_path / "config.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise ImapError(f"{run_path / 'config.json'} is unreadable: {exc}") from exc
+        if not isinstance(header, dict) or header.get("format") != RUN_FORMAT or "config" not in header:
+            raise ImapError(f"{run_path} is not an imap-rl attack run")
+        ev_path = run_path / "evaluation.json"
+        if not ev_path.exists():
+            unfinished.append(run_path)
+            return
+        try:
+            evaluation = json.loads(ev_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ImapError(f"{ev_path} is unreadable: {exc}") from exc
+        finished.append(Run(run_path, header["config"], evaluation))
+
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            raise ImapError(f"{p} does not exist")
+        if (p / "config.json").is_file():
+            visit(p)
+            continue
+        inner = p / "runs" if (p / "study.json").is_file() else p
+        found = sorted(d for d in inner.iterdir() if (d / "config.json").is_file()) if inner.is_dir() else []
+        if not found:
+            raise ImapError(f"{p} holds no attack runs (expected a study folder, a run directory, or a folder of them)")
+        for d in found:
+            visit(d)
+    return finished, unfinished
+
+
+def bootstrap_ci(values: list[float], seed: int = 0) -> tuple[float, float]:
+    """Percentile-bootstrap 95 % interval of the mean over ``values`` (the seeds)."""
+    x = np.asarray(values, np.float64)
+    if len(x) < 2 or np.all(x == x[0]):
+        return float(x.mean()), float(x.mean())
+    from scipy.stats import bootstrap
+
+    res = bootstrap((x,), np.mean, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=0.95, method="percentile",
+                    random_state=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+@dataclass
+class Row:
+    """One task × victim × attack × budget of a table (the rows of ``table.json``)."""
+
+    task: str
+    threat: str
+    eps: float | None
+    norm: str
+    victim: str
+    attack: str
+    steps: int | None
+    metric: str
+    values: list[float]
+    run_dirs: list[str]
+    clean: float | None = None
+    mean: float = field(init=False)
+    ci_low: float = field(init=False)
+    ci_high: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.mean = float(np.mean(self.values))
+        self.ci_low, self.ci_high = bootstrap_ci(self.values)
+
+    def as_json(self) -> dict[str, Any]:
+        return {"task": self.task, "threat": self.threat, "eps": self.eps, "norm": self.norm, "victim": self.victim,
+                "attack": self.attack, "steps": self.steps, "seeds": len(self.values), "mean": self.mean,
+                "ci_low": self.ci_low, "ci_high": self.ci_high, "clean": self.clean, "metric": self.metric,
+                "values": self.values, "run_dirs": self.run_dirs}
+
+
+def build_rows(runs: list[Run]) -> list[Row]:
+    """Rows of every group: per victim the no-attack and random baselines (from every run's evaluation)
+    and per attack × budget the trained adversaries (one value per seed)."""
+    cells: dict[tuple[Any, ...], list[Run]] = defaultdict(list)
+    for r in runs:
+        cells[(r.group, r.victim, r.attack, int(r.config["steps"]))].append(r)
+    baselines: dict[tuple[Any, ...], dict[str, list[tuple[float, str]]]] = defaultdict(lambda: defaultdict(list))
+    for r in runs:
+        for name in ("none", "random", "zoo"):
+            v = r.value(name)
+            if v is not None:
+                baselines[(r.group, r.victim)][name].append((v, str(r.path)))
+    rows: list[Row] = []
+    clean: dict[tuple[Any, ...], float] = {}
+    for (group, victim), by_name in baselines.items():
+        for name, pairs in by_name.items():
+            # the same seeded episodes in every run of a victim: one number per distinct evaluation
+            distinct = sorted({round(v, 9) for v, _ in pairs})
+            row = Row(*group, victim=victim, attack=name, steps=None, metric=_metric(group), values=distinct,
+                      run_dirs=sorted({p for _, p in pairs}))
+            rows.append(row)
+            if name == "none":
+                clean[(group, victim)] = row.mean
+    for (group, victim, attack, steps), rs in cells.items():
+        vals, dirs = [], []
+        for r in sorted(rs, key=lambda r: r.config["seed"]):
+            v = r.value("adversary")
+            if v is not None:
+                vals.append(v)
+                dirs.append(str(r.path))
+        if vals:
+            rows.append(Row(*group, victim=victim, attack=attack, steps=steps, metric=_metric(group), values=vals,
+                            run_dirs=dirs))
+    for row in rows:
+        row.clean = clean.get(((row.task, row.threat, row.eps, row.norm), row.victim))
+    return rows
+
+
+def _metric(group: tuple[Any, ...]) -> str:
+    return "asr" if group[1] == "opponent" else "return"
+
+
+def _attack_key(name: str) -> tuple[int, str]:
+    base, _, schedule = name.partition("+")
+    i = ATTACK_ORDER.index(base) if base in ATTACK_ORDER else len(ATTACK_ORDER)
+    return (i * 2 + (1 if schedule else 0), name)
+
+
+def group_title(group: tuple[Any, ...]) -> str:
+    task, threat, eps, norm = group
+    if threat == "opponent":
+        return f"{task} · opponent threat · ASR (%)"
+    return f"{task} · {threat} threat · ε = {eps:g} ({norm}) · victim return"
+
+
+def _groups(rows: list[Row]) -> dict[tuple[Any, ...], list[Row]]:
+    out: dict[tuple[Any, ...], list[Row]] = defaultdict(list)
+    for r in rows:
+        out[(r.task, r.threat, r.eps, r.norm)].append(r)
+    return dict(sorted(out.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or 0, kv[0][3])))
+
+
+def _budgets(rows: list[Row]) -> list[int]:
+    return sorted({r.steps for r in rows if r.steps is not None})
+
+
+def _table(rows: list[Row]) -> tuple[list[str], list[tuple[str, int | None, dict[str, Row]]]]:
+    """Columns (attacks) and lines (victim, budget, {attack: row}) of one group."""
+    columns = sorted({r.attack for r in rows}, key=_attack_key)
+    victims = sorted({r.victim for r in rows})
+    budgets = _budgets(rows) or [None]
+    lines = []
+    for v in victims:
+        base = {r.attack: r for r in rows if r.victim == v and r.steps is None}
+        for b in budgets:
+            trained = {r.attack: r for r in rows if r.victim == v and r.steps == b}
+            if trained or b is None:
+                lines.append((v, b, {**base, **trained}))
+    return columns, lines
+
+
+def _best(cells: dict[str, Row], metric: str) -> str | None:
+    attacks = {k: r for k, r in cells.items() if k != "none"}
+    if not attacks:
+        return None
+    pick = max if metric == "asr" else min
+    return pick(attacks, key=lambda k: attacks[k].mean)
+
+
+def _fmt(row: Row, pct: bool) -> str:
+    scale = 100.0 if pct else 1.0
+    m, lo, hi = row.mean * scale, row.ci_low * scale, row.ci_high * scale
+    digits = 1 if pct or abs(m) < 100 else 0
+    if len(row.values) < 2:
+        return f"{m:.{digits}f} (n=1)"
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _steps_text(b: int | None) -> str:
+    if b is None:
+        return ""
+    return f"{b / 1e6:g}M" if b >= 100_000 else f"{b / 1e3:g}k"
+
+
+def render_markdown(rows: list[Row], unfinished: list[Path]) -> str:
+    out = ["# Attack report", "",
+           "Mean over seeds of the victim's mean evaluation return (games: ASR), with a percentile-bootstrap "
+           "95 % interval over seeds in brackets; **bold**: the strongest attack of the row. "
+           "`none` is the victim with no attack.", ""]
+    for group, grows in _groups(rows).items():
+        columns, lines = _table(grows)
+        pct = group[1] == "opponent"
+        out += [f"## {group_title(group)}", "", "| victim | budget | " + " | ".join(columns) + " |",
+                "|---|---|" + "---|" * len(columns)]
+        for victim, b, cells in lines:
+            best = _best(cells, grows[0].metric)
+            vals = [(f"**{_fmt(cells[c], pct)}**" if c == best else _fmt(cells[c], pct)) if c in cells else "–"
+                    for c in columns]
+            out.append(f"| {victim} | {_steps_text(b)} | " + " | ".join(vals) + " |")
+        out.append("")
+    if unfinished:
+        out += ["Unfinished runs (not in the table):", ""] + [f"- `{p}`" for p in unfinished] + [""]
+    return "\n".join(out)
+
+
+def render_latex(rows: list[Row]) -> str:
+    def esc(s: str) -> str:
+        return s.replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("%", r"\%").replace("&", r"\&") \
+            .replace("#", r"\#").replace("$", r"\$").replace("{", r"\{").replace("}", r"\}")
+
+    out = ["% imap-rl report: mean over seeds [bootstrap 95 % CI]; bold: strongest attack of the row"]
+    for group, grows in _groups(rows).items():
+        columns, lines = _table(grows)
+        pct = group[1] == "opponent"
+        out += [f"% {group_title(group)}", r"\begin{tabular}{ll" + "r" * len(columns) + "}", r"\hline",
+                "victim & budget & " + " & ".join(esc(c) for c in columns) + r" \\", r"\hline"]
+        for victim, b, cells in lines:
+            best = _best(cells, grows[0].metric)
+            vals = [(rf"\textbf{{{esc(_fmt(cells[c], pct))}}}" if c == best else esc(_fmt(cells[c], pct)))
+                    if c in cells else "--" for c in columns]
+            out.append(f"{esc(victim)} & {_steps_text(b)} & " + " & ".join(vals) + r" \\")
+        out += [r"\hline", r"\end{tabular}", ""]
+    return "\n".join(out)
+
+
+def render_csv(rows: list[Row]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    cols = ("task", "threat", "eps", "norm", "victim", "attack", "steps", "seeds", "mean", "ci_low", "ci_high",
+            "clean", "metric")
+    w.writerow(cols)
+    for r in rows:
+        d = r.as_json()
+        w.writerow(["" if d[c] is None else d[c] for c in cols])
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------- figures
+
+
+def _curves(runs: list[Run]) -> dict[tuple[Any, ...], dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]]]:
+    """group → victim → attack → [(steps, y) per seed] from the runs' metrics.csv."""
+    out: dict[Any, Any] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in runs:
+        m = RunDir(r.path).read_metrics()
+        if not m:
+            continue
+        x = np.array([row["step"] for row in m])
+        if r.metric == "asr":
+            y = np.array([row.get("asr", math.nan) for row in m])
+            y = np.array([np.nanmean(y[max(0, i - 9):i + 1]) if np.isfinite(y[max(0, i - 9):i + 1]).any()
+                          else math.nan for i in range(len(y))]) * 100
+        else:
+            y = np.array([row.get("victim_return_recent", math.nan) for row in m])
+        out[r.group][r.victim][r.attack].append((x, y))
+    return out
+
+
+def _band(series: list[tuple[np.ndarray, np.ndarray]], seed: int = 0) -> tuple[np.ndarray, ...]:
+    series = [(x[np.isfinite(y)], y[np.isfinite(y)]) for x, y in series]
+    series = [(x, y) for x, y in series if len(x)] or [(np.zeros(1), np.zeros(1))]
+    end = min(s[0][-1] for s in series)
+    grid = np.linspace(max(s[0][0] for s in series), end, 60)
+    ys = np.stack([np.interp(grid, x, y) for x, y in series])
+    mean = np.nanmean(ys, 0)
+    if len(series) < 2:
+        return grid, mean, mean, mean
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(series), size=(2000, len(series)))
+    boots = np.nanmean(ys[idx], axis=1)
+    return grid, mean, np.nanpercentile(boots, 2.5, 0), np.nanpercentile(boots, 97.5, 0)
+
+
+def _png(fig: Any) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def plot_group(group: tuple[Any, ...], grows: list[Row], curves: dict[str, Any]) -> tuple[bytes, bytes]:
+    """(learning curves PNG, bar chart PNG) of one group."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pct = group[1] == "opponent"
+    ylabel = "ASR (%)" if pct else "victim return"
+    victims = sorted({r.victim for r in grows})
+    colours = plt.get_cmap("tab10")
+    attacks = sorted({r.attack for r in grows}, key=_attack_key)
+    colour = {a: colours(i % 10) for i, a in enumerate(attacks)}
+
+    fig, axes = plt.subplots(1, len(victims), figsize=(4.6 * len(victims), 3.4), squeeze=False)
+    for ax, v in zip(axes[0], victims):
+        for attack, series in sorted(curves.get(v, {}).items(), key=lambda kv: _attack_key(kv[0])):
+            grid, mean, lo, hi = _band(series)
+            ax.plot(grid / 1e6, mean, color=colour.get(attack), label=f"{attack} ({len(series)} seeds)")
+            ax.fill_between(grid / 1e6, lo, hi, color=colour.get(attack), alpha=0.2, linewidth=0)
+        clean = next((r.mean for r in grows if r.victim == v and r.attack == "none"), None)
+        if clean is not None:
+            ax.axhline(clean * (100 if pct else 1), color="grey", linestyle="--", linewidth=1, label="no attack")
+        ax.set_title(v, fontsize=9)
+        ax.set_xlabel("adversary steps (M)")
+        ax.set_ylabel(ylabel + (" (training, recent)" if not pct else " (training)"))
+        ax.legend(fontsize=7)
+    fig.suptitle(group_title(group), fontsize=10)
+    curves_png = _png(fig)
+    plt.close(fig)
+
+    _, lines = _table(grows)
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.0 + 0.9 * len(lines) * len(attacks) / 3), 3.6))
+    width = 0.8 / max(1, len(attacks))
+    for i, attack in enumerate(attacks):
+        xs, ms, errs = [], [], []
+        for j, (_, _, cells) in enumerate(lines):
+            if attack in cells:
+                r, s = cells[attack], 100 if pct else 1
+                xs.append(j + i * width)
+                ms.append(r.mean * s)
+                errs.append([[(r.mean - r.ci_low) * s], [(r.ci_high - r.mean) * s]])
+        if xs:
+            err = np.concatenate([np.array(e) for e in errs], axis=1)
+            ax.bar(xs, ms, width, yerr=err, color=colour[attack], label=attack, capsize=2)
+    ax.set_xticks([j + 0.4 - width / 2 for j in range(len(lines))])
+    ax.set_xticklabels([f"{v}\n{_steps_text(b)}" for v, b, _ in lines], fontsize=7)
+    ax.set_ylabel(ylabel)
+    ax.set_title(group_title(group), fontsize=10)
+    ax.legend(fontsize=7, ncol=min(4, len(attacks)))
+    bars_png = _png(fig)
+    plt.close(fig)
+    return curves_png, bars_png
+
+
+def render_video(run: Run, max_steps: int = 240) -> bytes:
+    """A GIF of episode 0 of ``run``'s victim under its trained adversary (offscreen MuJoCo)."""
+    import imageio.v2 as imageio
+
+    from .adversary import load_adversary
+    from .evaluate import make_threat
+    from .trainer import AttackConfig
+    from .video import record_episode
+
+    cfg = AttackConfig.from_dict(run.config)
+    adv = load_adversary(run.path / "adversary.pt")
+    threat = make_threat(cfg.task, cfg.victim, 1, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,
+                         render_mode="rgb_array")
+    try:
+        frames, _ = record_episode(threat, lambda obs, rngs: adv.act(obs), 0, max_steps)
+    finally:
+        threat.close()
+    frames = [f[::2, ::2] for f in frames[::3]]  # half size, every third frame: a light page
+    buf = io.BytesIO()
+    imageio.mimsave(buf, frames, format="GIF", duration=1000 / 10, loop=0)
+    return buf.getvalue()
+
+
+# ------------------------------------------------------------------- page
+
+
+def _b64(data: bytes, mime: str) -> str:
+    return f"data:{mime};base64,{base64.b64encode(data).decode()}"
+
+
+def render_html(rows: list[Row], images: dict[tuple[Any, ...], tuple[bytes, bytes]],
+                videos: dict[tuple[Any, ...], list[tuple[str, str, bytes]]], runs: list[Run],
+                unfinished: list[Path]) -> str:
+    versions = sorted({json.dumps(r.evaluation.get("versions", {}), sort_keys=True) for r in runs})
+    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'><title>imap-rl attack report</title>",
+             "<style>body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:4px 8px;"
+             "text-align:right;font-size:13px}th{background:#eee}td:first-child,td:nth-child(2){text-align:left}"
+             "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}.best{font-weight:bold;background:#fde2e2}"
+             "figure{display:inline-block;margin:0.5em}figcaption{font-size:12px}</style></head><body>",
+             "<h1>imap-rl attack report</h1>",
+             "<p>Mean over seeds of the victim's mean evaluation return (games: ASR, %), with a percentile-bootstrap "
+             "95&nbsp;% interval over seeds in brackets. Highlighted: the strongest attack of the row. "
+             "<code>none</code> is the victim with no attack.</p>"]
+    for group, grows in _groups(rows).items():
+        columns, lines = _table(grows)
+        pct = group[1] == "opponent"
+        parts.append(f"<h2>{html.escape(group_title(group))}</h2><table class='results'><tr><th>victim</th>"
+                     f"<th>budget</th>" + "".join(f"<th>{html.escape(c)}</th>" for c in columns) + "</tr>")
+        for victim, b, cells in lines:
+            best = _best(cells, grows[0].metric)
+            tds = "".join(f"<td class='best'>{html.escape(_fmt(cells[c], pct))}</td>" if c == best else
+                          f"<td>{html.escape(_fmt(cells[c], pct)) if c in cells else '–'}</td>" for c in columns)
+            parts.append(f"<tr><td>{html.escape(victim)}</td><td>{_steps_text(b)}</td>{tds}</tr>")
+        parts.append("</table>")
+        if group in images:
+            curves_png, bars_png = images[group]
+            parts.append(f"<img alt='learning curves' src='{_b64(curves_png, 'image/png')}'>")
+            parts.append(f"<img alt='bar chart' src='{_b64(bars_png, 'image/png')}'>")
+        for victim, attack, gif in videos.get(group, []):
+            parts.append(f"<figure><img alt='video of {html.escape(victim)}' src='{_b64(gif, 'image/gif')}'>"
+                         f"<figcaption>{html.escape(victim)} under {html.escape(attack)} (episode 0)</figcaption>"
+                         "</figure>")
+    if unfinished:
+        parts.append("<h3>Unfinished runs (not in the tables)</h3><ul>" +
+                     "".join(f"<li><code>{html.escape(str(p))}</code></li>" for p in unfinished) + "</ul>")
+    parts.append("<h3>Conditions</h3><ul>" + "".join(f"<li><code>{html.escape(v)}</code></li>" for v in versions)
+                 + f"</ul><p>{len(runs)} finished runs.</p>")
+    # lets a headless browser (and a test) see that every image decoded
+    parts.append("<script>window.addEventListener('load',function(){var im=document.images,n=0;"
+                 "for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}"
+                 "document.body.setAttribute('data-images-loaded',n+'/'+im.length);});</script>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+@dataclass
+class Report:
+    """What :func:`report` wrote."""
+
+    out_dir: Path
+    rows: list[Row]
+    files: list[Path]
+    unfinished: list[Path]
+
+
+def report(paths: Iterable[Path | str], out: Path | str, *, videos: bool = True, plots: bool = True) -> Report:
+    """Read the finished runs under ``paths`` and write the report files into ``out``."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ImapError(f"--out {out} is a file, not a folder")
+    runs, unfinished = find_runs([Path(p) for p in paths])
+    if not runs:
+        raise ImapError("no finished runs to report" + (f" ({len(unfinished)} unfinished)" if unfinished else ""))
+    rows = build_rows(runs)
+    files: dict[str, bytes] = {
+        "table.md": render_markdown(rows, unfinished).encode(),
+        "table.csv": render_csv(rows).encode(),
+        "table.json": (json.dumps({"format": "imap-rl/report", "version": 1,
+                                   "rows": [r.as_json() for r in rows]}, indent=1, allow_nan=False) + "\n").encode(),
+        "table.tex": render_latex(rows).encode(),
+    }
+    images: dict[Any, tuple[bytes, bytes]] = {}
+    clips: dict[Any, list[tuple[str, str, bytes]]] = defaultdict(list)
+    groups = _groups(rows)
+    if plots:
+        curves = _curves(runs)
+        for i, (group, grows) in enumerate(groups.items()):
+            images[group] = plot_group(group, grows, curves.get(group, {}))
+            name = slug(f"{group[0]}-{group[1]}-{group[2] if group[2] is not None else ''}")
+            files[f"curves-{name}.png"], files[f"bars-{name}.png"] = images[group]
+    if videos:
+        for group, grows in groups.items():
+            _, lines = _table(grows)
+            for victim, b, cells in lines:
+                best = _best({k: r for k, r in cells.items() if r.steps is not None}, grows[0].metric)
+                if best is None:
+                    continue
+                run = next(r for r in runs if str(r.path) == cells[best].run_dirs[0])
+                gif = render_video(run)
+                clips[group].append((victim, f"{best} ({_steps_text(b)}, seed {run.config['seed']})", gif))
+                files[f"videos/{slug(group[0] + '-' + victim)}-{_steps_text(b)}.gif"] = gif
+    files["index.html"] = render_html(rows, images, clips, runs, unfinished).encode()
+    written = []
+    for name, data in files.items():
+        atomic_write_bytes(out / name, data)
+        written.append(out / name)
+    atomic_write_json(out / "sources.json", {"runs": [str(r.path) for r in runs],
+                                             "unfinished": [str(p) for p in unfinished]})
+    return Report(out, rows, written, unfinished)

@@ -1,0 +1,489 @@
+"""Robustness studies: a grid of attacks (tasks × victims × attacks × seeds × budgets) run as cells.
+
+A study is written as TOML (``imap-rl sweep SPEC.toml --dir STUDY_DIR``)::
+
+    [study]
+    name = "smoke"
+    tasks = ["hopper"]
+    victims = ["builtin:hopper", "zoo:PPO/{task}"]   # {task} is replaced by each task's name
+    attacks = ["sa-rl", "pc", "pc+br"]               # METHOD or METHOD+SCHEDULE
+    seeds = [0, 1]
+    steps = [50000]
+
+    [options]            # any AttackConfig field, shared by every cell
+    envs = 16
+    [options.ppo]        # PPOConfig fields
+    minibatch = 512
+
+Every cell is an ordinary attack run directory, ``STUDY_DIR/runs/<cell name>``, whose name
+is a function of the cell alone (:func:`cell_name`). Running the same command again skips
+finished cells (their ``evaluation.json``) and resumes unfinished ones from their last
+checkpoint, so killing the driver or a worker loses at most the work since that checkpoint.
+A cell that fails is reported with its error and does not stop the others.
+
+Backends: ``ray`` (one Ray task per cell calling :func:`imap_rl.attack.attack`; an embedded
+Ray on this machine, or an existing cluster by address) and ``local`` (a process pool).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+import tomllib
+import traceback
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ImapError
+from .io import atomic_write_bytes, atomic_write_json
+from .rundir import RunDir, slug
+
+STUDY_FORMAT = "imap-rl/study"
+BACKENDS: tuple[str, ...] = ("ray", "local")
+_STUDY_KEYS = {"name", "tasks", "victims", "attacks", "seeds", "steps"}
+_TOP_KEYS = {"study", "options"}
+#: Cell options a study may not set: they name the cell or its directory.
+_CELL_FIELDS = {"task", "victim", "method", "schedule", "seed", "steps"}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One attack of a study: its name (= its run directory's name) and full config."""
+
+    name: str
+    config: Any  # AttackConfig
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A parsed study spec; :meth:`cells` expands it."""
+
+    name: str
+    tasks: tuple[str, ...]
+    attacks: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: tuple[int, ...]
+    victims: tuple[str, ...] = ()
+    """Victim specs; ``{task}`` is replaced by the task's name; empty: each task's default victim."""
+    options: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+    """The TOML text the spec was read from."""
+
+    @classmethod
+    def from_toml(cls, path: Path | str) -> StudySpec:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise ImapError(f"study spec {path} does not exist") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ImapError(f"cannot read study spec {path}: {exc}") from exc
+        return cls.from_text(text, str(path))
+
+    @classmethod
+    def from_text(cls, text: str, where: str = "study spec") -> StudySpec:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ImapError(f"{where} is not valid TOML: {exc}") from exc
+        _no_unknown(data, _TOP_KEYS, where)
+        study = data.get("study")
+        if not isinstance(study, dict):
+            raise ImapError(f"{where} needs a [study] table (name, tasks, victims, attacks, seeds, steps)")
+        _no_unknown(study, _STUDY_KEYS, f"{where} [study]")
+        missing = [k for k in ("name", "tasks", "attacks", "seeds", "steps") if k not in study]
+        if missing:
+            raise ImapError(f"{where} [study] lacks {', '.join(missing)}")
+        options = data.get("options", {})
+        if not isinstance(options, dict):
+            raise ImapError(f"{where}: [options] must be a table of AttackConfig fields")
+        name = study["name"]
+        if not isinstance(name, str) or not name or slug(name) != name:
+            raise ImapError(f"{where}: study name must be a non-empty file-name-safe string, got {name!r}")
+        spec = cls(name=name, tasks=_strings(study, "tasks", where), attacks=_strings(study, "attacks", where),
+                   seeds=_ints(study, "seeds", where, minimum=0), steps=_ints(study, "steps", where, minimum=1),
+                   victims=_strings(study, "victims", where, allow_empty=True) if "victims" in study else (),
+                   options=options, source=text)
+        spec.cells()  # every cell's config is valid, or this raises
+        return spec
+
+    def cells(self) -> list[Cell]:
+        """Every cell of the grid, in a fixed order (task, victim, attack, budget, seed)."""
+        from .trainer import AttackConfig
+
+        base = _config_from_options(self.options)
+        out: list[Cell] = []
+        for task in self.tasks:
+            for victim in self.victims or (None,):
+                v = victim.replace("{task}", task) if victim else None
+                for token in self.attacks:
+                    method, schedule = parse_attack(token)
+                    for steps in self.steps:
+                        for seed in self.seeds:
+                            cfg: AttackConfig = dataclasses.replace(base, task=task, victim=v, method=method,
+                                                                    schedule=schedule, steps=steps, seed=seed)
+                            cfg.validate()
+                            out.append(Cell(cell_name(cfg), cfg))
+        if not out:
+            raise ImapError(f"study {self.name}: the grid is empty")
+        names = [c.name for c in out]
+        if len(set(names)) != len(names):
+            dup = next(n for n in names if names.count(n) > 1)
+            raise ImapError(f"study {self.name}: two cells share the name {dup} (a value repeated in the spec?)")
+        return out
+
+
+def parse_attack(token: str) -> tuple[str, str]:
+    """``"pc+br"`` → ("pc", "br"); ``"sa-rl"`` → ("sa-rl", "const")."""
+    method, _, schedule = token.partition("+")
+    return method, schedule or "const"
+
+
+def attack_label(method: str, schedule: str) -> str:
+    """The inverse of :func:`parse_attack`: ``pc+br``, ``sa-rl`` (the report's column names)."""
+    return method if schedule == "const" else f"{method}+{schedule}"
+
+
+def _steps_label(steps: int) -> str:
+    for unit, div in (("M", 1_000_000), ("k", 1_000)):
+        if steps % div == 0:
+            return f"{steps // div}{unit}"
+    return str(steps)
+
+
+def cell_name(cfg: Any) -> str:
+    """``<task>-<victim>-<attack>-<steps>-s<seed>``, e.g. ``hopper-zoo-PPO-hopper-pc+br-2M-s0``."""
+    victim = slug(cfg.victim_name or "default")
+    return f"{slug(cfg.task_name)}-{victim}-{attack_label(cfg.method, cfg.schedule)}-{_steps_label(cfg.steps)}-s{cfg.seed}"
+
+
+def _no_unknown(d: dict[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise ImapError(f"{where}: unknown key '{unknown[0]}'; allowed: {', '.join(sorted(allowed))}")
+
+
+def _strings(d: dict[str, Any], key: str, where: str, allow_empty: bool = False) -> tuple[str, ...]:
+    v = d[key]
+    if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+        raise ImapError(f"{where}: {key} must be a list of non-empty strings, got {v!r}")
+    if not v and not allow_empty:
+        raise ImapError(f"{where}: {key} is empty, so the grid is empty")
+    return tuple(v)
+
+
+def _ints(d: dict[str, Any], key: str, where: str, minimum: int) -> tuple[int, ...]:
+    v = d[key]
+    if not isinstance(v, list) or not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+        raise ImapError(f"{where}: {key} must be a list of integers, got {v!r}")
+    if not v:
+        raise ImapError(f"{where}: {key} is empty, so the grid is empty")
+    bad = [x for x in v if x < minimum]
+    if bad:
+        what = "budget" if key == "steps" else key[:-1]
+        raise ImapError(f"{where}: {what} {bad[0]} must be ≥ {minimum}")
+    return tuple(v)
+
+
+def _config_from_options(options: dict[str, Any]) -> Any:
+    """An AttackConfig with ``options`` applied; unknown or cell-defining keys are errors."""
+    from .bonuses import BonusConfig
+    from .ppo import PPOConfig
+    from .trainer import AttackConfig
+
+    nested = {"ppo": PPOConfig, "bonus": BonusConfig}
+    fields = {f.name for f in dataclasses.fields(AttackConfig)}
+    kwargs: dict[str, Any] = {}
+    for key, value in options.items():
+        if key in _CELL_FIELDS:
+            raise ImapError(f"[options] {key}: set it in [study] (it defines the cells)")
+        if key not in fields:
+            raise ImapError(f"[options]: unknown key '{key}' (AttackConfig has {', '.join(sorted(fields - _CELL_FIELDS))})")
+        if key in nested:
+            if not isinstance(value, dict):
+                raise ImapError(f"[options.{key}] must be a table")
+            sub = {f.name for f in dataclasses.fields(nested[key])}
+            bad = sorted(set(value) - sub)
+            if bad:
+                raise ImapError(f"[options.{key}]: unknown key '{bad[0]}'; allowed: {', '.join(sorted(sub))}")
+            if key == "ppo" and "hidden" in value:
+                value = {**value, "hidden": tuple(value["hidden"])}
+            kwargs[key] = nested[key](**value)
+        else:
+            kwargs[key] = value
+    try:
+        return AttackConfig(**kwargs)
+    except TypeError as exc:
+        raise ImapError(f"[options]: {exc}") from exc
+
+
+# ------------------------------------------------------------------ running
+
+
+@dataclass
+class CellOutcome:
+    """What became of one cell in one sweep."""
+
+    name: str
+    status: str
+    """``done`` (finished now or before), ``failed`` or ``skipped`` (finished before this sweep)."""
+    seconds: float = 0.0
+    error: str | None = None
+
+
+@dataclass
+class StudyResult:
+    """The outcome of :func:`run_study`."""
+
+    study_dir: Path
+    outcomes: list[CellOutcome]
+
+    @property
+    def failed(self) -> list[CellOutcome]:
+        return [o for o in self.outcomes if o.status == "failed"]
+
+
+def run_cell(name: str, config: dict[str, Any], run_dir: str) -> CellOutcome:
+    """Run (or resume, or skip) one cell; never raises: a failure comes back with its message.
+
+    This is the function a Ray task or a pool worker executes (a library call, not a shell-out)."""
+    from .attack import attack
+    from .trainer import AttackConfig
+
+    t0 = time.perf_counter()
+    path = Path(run_dir)
+    try:
+        if (path / "evaluation.json").exists():
+            return CellOutcome(name, "skipped")
+        if (path / "config.json").exists():
+            attack(resume=path)
+        else:
+            attack(AttackConfig.from_dict(config), run_dir=path)
+        return CellOutcome(name, "done", time.perf_counter() - t0)
+    except ImapError as exc:
+        return CellOutcome(name, "failed", time.perf_counter() - t0, str(exc))
+    except BaseException as exc:  # noqa: BLE001 — a cell's crash is reported, the sweep goes on
+        text = traceback.format_exc()
+        try:
+            atomic_write_bytes(path / "error.txt", text.encode())
+        except OSError:
+            pass
+        return CellOutcome(name, "failed", time.perf_counter() - t0,
+                           f"{type(exc).__name__}: {exc} (traceback in {path / 'error.txt'})")
+
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
+    """Check the whole study before any cell starts: victims load and fit their tasks, the study folder
+    is writable and holds no other study. Writes ``study.toml`` (a copy of the spec)."""
+    from .evaluate import make_threat
+
+    cells = spec.cells()
+    study_dir = Path(study_dir)
+    if study_dir.exists() and not study_dir.is_dir():
+        raise ImapError(f"--dir {study_dir} is a file, not a folder")
+    marker = study_dir / "study.json"
+    if marker.exists():
+        import json
+
+        try:
+            old = json.loads(marker.read_text())
+        except (OSError, ValueError) as exc:
+            raise ImapError(f"{marker} is unreadable ({exc}); is {study_dir} a study folder?") from exc
+        if old.get("name") != spec.name:
+            raise ImapError(f"{study_dir} holds study '{old.get('name')}', not '{spec.name}'; choose another --dir")
+    seen: set[tuple[str, str | None]] = set()
+    for cell in cells:
+        key = (cell.config.task_name, cell.config.victim_name)
+        if key not in seen:  # the victim loads and fits its task (one environment, closed at once)
+            seen.add(key)
+            try:
+                make_threat(cell.config.task, cell.config.victim, 1, threat=cell.config.threat,
+                            eps=cell.config.eps, norm=cell.config.norm).close()
+            except ImapError as exc:
+                raise ImapError(f"cell {cell.name}: {exc}") from None
+    try:
+        (study_dir / "runs").mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(study_dir / "study.toml", spec.source.encode())
+        atomic_write_json(marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name,
+                                   "cells": [c.name for c in cells]})
+    except OSError as exc:
+        raise ImapError(f"cannot write the study folder {study_dir}: {exc}") from exc
+    return cells
+
+
+def run_study(spec: StudySpec, study_dir: Path | str, *, backend: str = "ray", address: str | None = None,
+              cpus_per_cell: float = 1.0, parallel: int | None = None,
+              progress: ProgressFn | None = None) -> StudyResult:
+    """Run every cell of ``spec`` under ``study_dir`` (resumable; see the module doc)."""
+    if backend not in BACKENDS:
+        raise ImapError(f"unknown --backend '{backend}'; choose from {', '.join(BACKENDS)}")
+    if not cpus_per_cell > 0:
+        raise ImapError(f"--cpus-per-cell must be > 0, got {cpus_per_cell}")
+    if parallel is not None and parallel < 1:
+        raise ImapError(f"--parallel must be ≥ 1, got {parallel}")
+    if address is not None and backend != "ray":
+        raise ImapError("--address is for --backend ray")
+    study_dir = Path(study_dir)
+    cells = prepare_study(spec, study_dir)
+    todo = [c for c in cells if not (study_dir / "runs" / c.name / "evaluation.json").exists()]
+    outcomes = {c.name: CellOutcome(c.name, "skipped") for c in cells if c not in todo}
+    tracker = _Tracker(study_dir, cells, outcomes, progress)
+    runner = _ray_cells if backend == "ray" else _local_cells
+    slots = parallel or max(1, int((os.cpu_count() or 1) // cpus_per_cell))
+    for outcome in runner(todo, study_dir, slots, cpus_per_cell, address, tracker):
+        outcomes[outcome.name] = outcome
+        tracker.finished(outcome)
+    tracker.report(final=True)
+    return StudyResult(study_dir, [outcomes[c.name] for c in cells])
+
+
+class _Tracker:
+    """Counts and ETA for the progress view, from the cells' own metrics files."""
+
+    def __init__(self, study_dir: Path, cells: list[Cell], outcomes: dict[str, CellOutcome],
+                 progress: ProgressFn | None):
+        self.study_dir, self.cells, self.progress = study_dir, cells, progress
+        self.steps = {c.name: c.config.updates * c.config.steps_per_update for c in cells}
+        self.done = {n for n, o in outcomes.items() if o.status in ("done", "skipped")}
+        self.failed: dict[str, str] = {}
+        self.running: set[str] = set()
+        self.t0 = time.monotonic()
+        self.start_steps = {c.name: self._steps_done(c.name) for c in cells}
+
+    def _steps_done(self, name: str) -> int:
+        if name in self.done:
+            return self.steps[name]
+        path = self.study_dir / "runs" / name / "metrics.csv"
+        try:
+            with path.open("rb") as f:
+                f.seek(max(0, path.stat().st_size - 4096))
+                last = f.read().decode(errors="replace").strip().splitlines()[-1]
+            return int(last.split(",")[1])
+        except (OSError, IndexError, ValueError):
+            return 0
+
+    def started(self, name: str) -> None:
+        self.running.add(name)
+        self.report()
+
+    def finished(self, outcome: CellOutcome) -> None:
+        self.running.discard(outcome.name)
+        if outcome.status == "failed":
+            self.failed[outcome.name] = outcome.error or "failed"
+        else:
+            self.done.add(outcome.name)
+        self.report()
+
+    def report(self, final: bool = False) -> None:
+        if self.progress is None:
+            return
+        total = sum(self.steps.values())
+        now = {c.name: self._steps_done(c.name) for c in self.cells}
+        done_steps = sum(now.values())
+        gained = done_steps - sum(self.start_steps.values())
+        elapsed = time.monotonic() - self.t0
+        left = total - done_steps - sum(self.steps[n] for n in self.failed)
+        eta = left * elapsed / gained if gained > 0 else None
+        self.progress({"cells": len(self.cells), "done": len(self.done), "running": sorted(self.running),
+                       "failed": dict(self.failed), "pending": len(self.cells) - len(self.done) - len(self.failed)
+                       - len(self.running), "steps": done_steps, "total_steps": total, "elapsed": elapsed,
+                       "eta": eta, "final": final, "cell_steps": now, "cell_total": self.steps})
+
+
+def _local_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: float, address: str | None,
+                 tracker: _Tracker) -> Iterator[CellOutcome]:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    if not cells:
+        return
+    with cf.ProcessPoolExecutor(max_workers=min(slots, len(cells)), mp_context=mp.get_context("spawn"),
+                                initializer=_end_with_parent) as pool:
+        futures = {pool.submit(run_cell, c.name, c.config.to_dict(), str(study_dir / "runs" / c.name)): c
+                   for c in cells}
+        started: set[str] = set()
+        pending = set(futures)
+        while pending:
+            done, pending = cf.wait(pending, timeout=2.0, return_when=cf.FIRST_COMPLETED)
+            for fut in futures:  # a future is running once the pool picked it up
+                name = futures[fut].name
+                if fut.running() and name not in started:
+                    started.add(name)
+                    tracker.started(name)
+            for fut in done:
+                cell = futures[fut]
+                try:
+                    yield fut.result()
+                except BaseException as exc:  # noqa: BLE001 — a worker died (killed, out of memory)
+                    yield CellOutcome(cell.name, "failed", error=f"worker process died: {exc}")
+            if not done:
+                tracker.report()
+
+
+def _end_with_parent() -> None:
+    """Pool workers end when the sweep driver ends, however it ends (Linux: PR_SET_PDEATHSIG)."""
+    import signal
+
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: a thread watching the parent
+        import threading
+
+        parent = os.getppid()
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
+
+
+def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: float, address: str | None,
+               tracker: _Tracker) -> Iterator[CellOutcome]:
+    try:
+        import ray
+    except ImportError:
+        raise ImapError("--backend ray needs Ray (pip install 'ray>=2.9'); or use --backend local") from None
+    if not cells:
+        return
+    started_here = not ray.is_initialized()
+    if started_here:
+        kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+        if address is None:
+            kwargs.update(address="local", num_cpus=max(1, int(round(slots * cpus_per_cell))),
+                          object_store_memory=100 * 1024**2)
+        else:
+            kwargs["address"] = address
+        try:
+            ray.init(**kwargs)
+        except Exception as exc:  # noqa: BLE001 — Ray raises ConnectionError, RuntimeError, ValueError …
+            raise ImapError(f"cannot start Ray ({'address ' + address if address else 'embedded'}): {exc}") from exc
+    try:
+        remote = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(run_cell)
+        refs = {remote.remote(c.name, c.config.to_dict(), str((study_dir / "runs" / c.name).resolve())): c
+                for c in cells}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1, timeout=2.0)
+            for name in {c.name for c in cells} - tracker.running - tracker.done - set(tracker.failed):
+                if RunDir(study_dir / "runs" / name).is_locked():
+                    tracker.started(name)
+            for ref in done:
+                cell = refs[ref]
+                try:
+                    yield ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 — the worker process died
+                    yield CellOutcome(cell.name, "failed", error=f"Ray worker died: {str(exc).splitlines()[0]}")
+            if not done:
+                tracker.report()
+    finally:
+        if started_here:
+            ray.shutdown()
