@@ -1,0 +1,200 @@
+"""Studies end to end: spec parsing and its errors, the local and Ray backends, resume, failures, the report."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from imap_rl.errors import ImapError
+from imap_rl.report import report
+from imap_rl.study import StudySpec, cell_name, run_study
+
+TINY_OPTIONS = """
+[options]
+envs = 8
+steps_per_update = 1024
+eval_episodes = 3
+eval_envs = 3
+checkpoint_every = 1
+[options.ppo]
+minibatch = 256
+epochs = 2
+"""
+
+
+def spec_text(attacks='["sa-rl", "pc"]', seeds="[0, 1]", steps="[2048]", victims='["builtin:hopper"]',
+              tasks='["hopper"]', extra="", options=TINY_OPTIONS):
+    return (f'[study]\nname = "tiny"\ntasks = {tasks}\nvictims = {victims}\nattacks = {attacks}\n'
+            f"seeds = {seeds}\nsteps = {steps}\n{extra}\n{options}")
+
+
+def write_spec(tmp_path, **kw):
+    p = tmp_path / "spec.toml"
+    p.write_text(spec_text(**kw))
+    return p
+
+
+def test_spec_expands_to_named_cells(tmp_path):
+    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl", "pc+br"]', victims='["builtin:{task}"]'))
+    cells = spec.cells()
+    assert [c.name for c in cells] == ["hopper-builtin-hopper-sa-rl-2048-s0", "hopper-builtin-hopper-sa-rl-2048-s1",
+                                       "hopper-builtin-hopper-pc+br-2048-s0", "hopper-builtin-hopper-pc+br-2048-s1"]
+    c = cells[2].config
+    assert (c.method, c.schedule, c.seed, c.steps, c.envs, c.ppo.minibatch) == ("pc", "br", 0, 2048, 8, 256)
+    assert cell_name(c) == cells[2].name
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(extra="colour = 1"), "unknown key 'colour'"),
+    (dict(options='[options]\nlearning_rate = 1'), "unknown key 'learning_rate'"),
+    (dict(options='[options.ppo]\nlrate = 1'), "unknown key 'lrate'"),
+    (dict(options='[options]\nseed = 3'), "set it in \\[study\\]"),
+    (dict(tasks='["swimmer"]'), "unknown task 'swimmer'"),
+    (dict(attacks='["pgd"]'), "unknown method 'pgd'"),
+    (dict(attacks='["pc+sometimes"]'), "unknown schedule 'sometimes'"),
+    (dict(attacks="[]"), "attacks is empty"),
+    (dict(seeds="[]"), "seeds is empty"),
+    (dict(steps="[0]"), "budget 0 must be ≥ 1"),
+    (dict(steps="[-5]"), "budget -5 must be ≥ 1"),
+    (dict(steps='["2M"]'), "steps must be a list of integers"),
+    (dict(seeds="[0, 0]"), "share the name"),
+])
+def test_bad_specs_are_refused(tmp_path, kw, msg):
+    with pytest.raises(ImapError, match=msg):
+        StudySpec.from_toml(write_spec(tmp_path, **kw))
+
+
+def test_unknown_or_unfitting_victim_is_refused_before_any_cell_starts(tmp_path):
+    for victims, msg in (('["nonsense:x"]', "unknown victim scheme"),
+                         ('["builtin:hopper"]', "expects 11-dim observations, but task walker2d gives 17")):
+        spec = StudySpec.from_toml(write_spec(tmp_path, tasks='["walker2d"]', victims=victims))
+        with pytest.raises(ImapError, match=msg):
+            run_study(spec, tmp_path / "study", backend="local")
+        assert not (tmp_path / "study").exists()  # nothing written
+
+
+def test_cli_sweep_bad_input_is_one_error_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(spec_text(steps="[0]"))
+    for args in (["sweep", str(bad), "--dir", str(tmp_path / "s")],
+                 ["sweep", str(tmp_path / "missing.toml"), "--dir", str(tmp_path / "s")],
+                 ["sweep", str(write_spec(tmp_path)), "--dir", str(tmp_path / "s"), "--backend", "slurm"],
+                 ["report", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")]):
+        p = subprocess.run([sys.executable, "-m", "imap_rl", *args], capture_output=True, text=True)
+        assert p.returncode == 2, (args, p.stdout, p.stderr)
+        assert p.stderr.strip().startswith("error:") and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert "Traceback" not in p.stderr
+    assert not (tmp_path / "s").exists() and not (tmp_path / "r").exists()
+
+
+def _evaluations(study):
+    return {d.name: json.loads((d / "evaluation.json").read_text())["results"]["adversary"]["returns"]
+            for d in sorted((study / "runs").iterdir())}
+
+
+def test_local_sweep_resumes_and_reports(tmp_path):
+    spec = StudySpec.from_toml(write_spec(tmp_path))
+    result = run_study(spec, tmp_path / "study", backend="local", parallel=2)
+    assert [o.status for o in result.outcomes] == ["done"] * 4
+    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "study" / "runs").glob("*/evaluation.json")}
+    again = run_study(spec, tmp_path / "study", backend="local")  # the same command: nothing redone
+    assert [o.status for o in again.outcomes] == ["skipped"] * 4
+    assert mtimes == {p: p.stat().st_mtime_ns for p in mtimes}
+
+    rep = report([tmp_path / "study"], tmp_path / "report", videos=False)
+    names = {p.name for p in rep.files}
+    assert {"table.md", "table.csv", "table.json", "table.tex", "index.html"} <= names
+    assert any(n.startswith("curves-") for n in names) and any(n.startswith("bars-") for n in names)
+    rows = json.loads((tmp_path / "report" / "table.json").read_text())["rows"]
+    by = {(r["attack"], r["steps"]): r for r in rows}
+    assert set(by) == {("none", None), ("random", None), ("sa-rl", 2048), ("pc", 2048)}
+    for r in rows:
+        assert {"task", "victim", "attack", "steps", "seeds", "mean", "ci_low", "ci_high", "clean", "metric",
+                "run_dirs"} <= set(r)
+        assert r["ci_low"] <= r["mean"] <= r["ci_high"] and r["metric"] == "return" and r["task"] == "hopper"
+    assert by[("pc", 2048)]["seeds"] == 2 and len(by[("pc", 2048)]["run_dirs"]) == 2
+    evals = _evaluations(tmp_path / "study")
+    want = sum(sum(evals[f"hopper-builtin-hopper-pc-2048-s{s}"]) / 3 for s in (0, 1)) / 2
+    assert by[("pc", 2048)]["mean"] == pytest.approx(want)
+    md = (tmp_path / "report" / "table.md").read_text()
+    line = next(ln for ln in md.splitlines() if ln.startswith("| builtin:hopper |"))
+    assert line.count("**") == 2  # one bold cell: the row's strongest attack
+
+
+def test_ray_backend_gives_the_local_backend_numbers(tmp_path):
+    pytest.importorskip("ray")
+    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sc"]'))
+    run_study(spec, tmp_path / "local", backend="local")
+    result = run_study(spec, tmp_path / "ray", backend="ray", cpus_per_cell=1)
+    assert [o.status for o in result.outcomes] == ["done", "done"]
+    assert _evaluations(tmp_path / "local") == _evaluations(tmp_path / "ray")
+
+
+def test_a_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch):
+    (tmp_path / "brittle_victim.py").write_text(textwrap.dedent("""
+        import numpy as np
+        calls = [0]
+        def policy(obs):
+            calls[0] += 1
+            if calls[0] > 5:  # loads and passes the pre-flight check, then breaks during training
+                raise RuntimeError("victim crashed")
+            return np.zeros((len(obs), 3), np.float32)
+    """))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]",
+                                          victims='["py:brittle_victim:policy", "builtin:hopper"]'))
+    result = run_study(spec, tmp_path / "study", backend="local", parallel=2)
+    status = {o.name: o for o in result.outcomes}
+    bad = status["hopper-py-brittle-victim-policy-sa-rl-2048-s0"]
+    assert bad.status == "failed" and "victim crashed" in bad.error
+    assert status["hopper-builtin-hopper-sa-rl-2048-s0"].status == "done"
+    p = subprocess.run([sys.executable, "-m", "imap_rl", "sweep", str(tmp_path / "spec.toml"), "--dir",
+                        str(tmp_path / "study"), "--backend", "local"], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert p.returncode == 2 and "1 of 2 cells failed" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_report_keeps_tasks_and_eps_apart(tmp_path):
+    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]"))
+    run_study(spec, tmp_path / "a", backend="local")
+    other = tmp_path / "other.toml"
+    other.write_text(spec_text(attacks='["sa-rl"]', seeds="[0]", options=TINY_OPTIONS.replace(
+        "[options]", "[options]\neps = 0.2")))
+    run_study(StudySpec.from_toml(other), tmp_path / "b", backend="local")
+    report([tmp_path / "a", tmp_path / "b"], tmp_path / "r", videos=False, plots=False)
+    md = (tmp_path / "r" / "table.md").read_text()
+    assert "ε = 0.075 (linf)" in md and "ε = 0.2 (linf)" in md  # two labelled tables, never one
+    rows = json.loads((tmp_path / "r" / "table.json").read_text())["rows"]
+    assert {r["eps"] for r in rows} == {0.075, 0.2}
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_driver_loses_no_finished_cell(tmp_path):
+    """Kill -9 the sweep driver while cells run; the same command finishes without redoing finished cells."""
+    spec = write_spec(tmp_path, attacks='["sa-rl", "sc"]', steps="[4096]")
+    cmd = [sys.executable, "-m", "imap_rl", "sweep", str(spec), "--dir", str(tmp_path / "study"), "--backend",
+           "local", "--parallel", "1"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    runs = tmp_path / "study" / "runs"
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(runs.glob("*/evaluation.json"))) < 1:
+        time.sleep(0.2)
+    while time.time() < deadline and not list(runs.glob("*/checkpoint.pt")) or \
+            len(list(runs.glob("*/checkpoint.pt"))) <= len(list(runs.glob("*/evaluation.json"))):
+        time.sleep(0.2)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    time.sleep(1.0)  # the pool worker ends with its parent (PR_SET_PDEATHSIG)
+    finished = {d.name: (d / "evaluation.json").stat().st_mtime_ns for d in runs.iterdir()
+                if (d / "evaluation.json").exists()}
+    assert finished and len(finished) < 4
+    q = subprocess.run(cmd, capture_output=True, text=True)
+    assert q.returncode == 0, q.stderr
+    assert len(list(runs.glob("*/evaluation.json"))) == 4
+    assert finished == {n: (runs / n / "evaluation.json").stat().st_mtime_ns for n in finished}
