@@ -97,10 +97,18 @@ def _evaluations(study):
             for d in sorted((study / "runs").iterdir())}
 
 
-def test_local_sweep_resumes_and_reports(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """A finished 4-cell study (built-in Hopper victim; SA-RL and IMAP-PC; two seeds) on the local backend."""
+    tmp_path = tmp_path_factory.mktemp("tiny")
     spec = StudySpec.from_toml(write_spec(tmp_path))
     result = run_study(spec, tmp_path / "study", backend="local", parallel=2)
     assert [o.status for o in result.outcomes] == ["done"] * 4
+    return tmp_path, spec
+
+
+def test_local_sweep_resumes_and_reports(tiny_study):
+    tmp_path, spec = tiny_study
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "study" / "runs").glob("*/evaluation.json")}
     again = run_study(spec, tmp_path / "study", backend="local")  # the same command: nothing redone
     assert [o.status for o in again.outcomes] == ["skipped"] * 4
@@ -198,3 +206,28 @@ def test_sigkill_of_the_driver_loses_no_finished_cell(tmp_path):
     assert q.returncode == 0, q.stderr
     assert len(list(runs.glob("*/evaluation.json"))) == 4
     assert finished == {n: (runs / n / "evaluation.json").stat().st_mtime_ns for n in finished}
+
+
+def test_report_page_shows_its_table_and_images_in_a_headless_browser(tiny_study, tmp_path):
+    import shutil
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing: .ci/run installs Debian's chromium for this test")
+        pytest.skip("no chromium here (apt-get install chromium)")
+    study, _ = tiny_study
+    report([study / "study"], tmp_path / "r", videos=True)
+    page = (tmp_path / "r" / "index.html").as_uri()
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
+    dom = subprocess.run([browser, *flags, "--virtual-time-budget=10000", "--dump-dom", page], capture_output=True,
+                         text=True, timeout=120).stdout
+    assert "<table class=\"results\">" in dom and "builtin:hopper" in dom and "<td class=\"best\">" in dom
+    assert 'data-images-loaded="3/3"' in dom  # curves, bars and the victim's video all decoded
+    shot = tmp_path / "shot.png"
+    subprocess.run([browser, *flags, "--window-size=1300,1800", f"--screenshot={shot}", page], capture_output=True,
+                   timeout=120, check=True)
+    from PIL import Image
+
+    img = Image.open(shot).convert("L")
+    assert img.size == (1300, 1800) and len(set(img.getdata())) > 50  # a rendered page, not a blank one
