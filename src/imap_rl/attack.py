@@ -92,7 +92,19 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
             if run.evaluation_path.exists():  # already finished: nothing to train or evaluate
                 return _result(run, cfg, json.loads(run.evaluation_path.read_text()))
             state = run.load_checkpoint()
+            if state is None and run.metrics_path.exists() and run.read_metrics() and \
+                    (run.path / "checkpoint.json").exists():
+                raise ImapError(f"--resume: {run.checkpoint_path} is missing but the run has checkpointed before; "
+                                "refusing to restart it from zero (move the run aside to start afresh)")
             threat = build_training_threat(cfg)
+            try:
+                _same_files(header, threat.victim, run)
+                if state is not None and int(state["update"]) > 0 and not run.metrics_path.exists():
+                    raise ImapError(f"--resume: {run.metrics_path} is missing ({state['update']} updates of metrics "
+                                    "would be lost); restore it, or move the run aside to start afresh")
+            except BaseException:
+                threat.close()
+                raise
             return _train_and_evaluate(run, cfg, threat, state, on_update, eval_progress, on_start)
     cfg = replace(config or AttackConfig(), **options) if options else (config or AttackConfig())
     cfg = _with_objects(cfg, task, victim)
@@ -101,13 +113,27 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
     try:
         run = RunDir.create(Path(run_dir) if run_dir else default_run_path(cfg.task_name, cfg.victim_name, cfg.method,
                                                                            cfg.schedule, cfg.seed),
-                            {"config": cfg.to_dict(), "victim": threat.victim.description, "versions": versions(),
+                            {"config": cfg.to_dict(), "victim": threat.victim.description,
+                             "files": dict(getattr(threat.victim, "files", {})), "versions": versions(),
                              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     except BaseException:
         threat.close()
         raise
     with run.lock():
         return _train_and_evaluate(run, cfg, threat, None, on_update, eval_progress, on_start)
+
+
+def _same_files(header: dict[str, Any], victim: Any, run: RunDir) -> None:
+    """Refuse to resume against a victim whose files changed since the run started."""
+    recorded = header.get("files") or {}
+    now = dict(getattr(victim, "files", {}))
+    for path, digest in recorded.items():
+        if path not in now:
+            raise ImapError(f"--resume: the run was trained against {path} (sha256 {digest[:12]}), which this victim "
+                            "spec no longer reads; refusing to resume against another victim")
+        if now[path] != digest:
+            raise ImapError(f"--resume: {path} changed since the run started (sha256 {digest[:12]} → "
+                            f"{now[path][:12]}); refusing to resume against a different victim")
 
 
 def _with_objects(cfg: AttackConfig, task: str | Task | None, victim: str | Victim | None) -> AttackConfig:

@@ -44,24 +44,47 @@ def user_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def _refuse_given(ctx: typer.Context, allowed: set[str], why: str) -> None:
+    """An ImapError if an option outside ``allowed`` was given on the command line (it would be ignored)."""
+    given = [n for n in ctx.params if n not in allowed
+             and getattr(ctx.get_parameter_source(n), "name", "") == "COMMANDLINE"]
+    if given:
+        flags = ", ".join("--" + n.replace("_", "-") for n in given)
+        raise ImapError(f"{flags}: {why}")
+
+
 def _episode_bars(bar: Progress, prefix: str) -> Callable[[str, int], Callable[[int], None]]:
     """A progress callback for the evaluation loops: one bar per attack, advanced per episode."""
 
     def start(name: str, total: int) -> Callable[[int], None]:
         tid = bar.add_task(f"{prefix} · {name}", total=total)
-        return lambda k: bar.advance(tid, k)
+        if err_console.is_terminal:
+            return lambda k: bar.advance(tid, k)
+        done = [0]
+        t0 = time.monotonic()
+
+        def log(k: int) -> None:  # not a terminal (nohup, CI, a Ray worker): a line every 10 % of the episodes
+            done[0] += k
+            if done[0] == total or done[0] % max(1, total // 10) == 0:
+                print(f"{prefix} · {name}: {done[0]}/{total} episodes · {time.monotonic() - t0:.0f} s",
+                      file=sys.stderr, flush=True)
+
+        return log
 
     return start
 
 
 def _progress() -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TimeRemainingColumn(), console=err_console, transient=False, disable=not err_console.is_terminal)
+    # fits 80 columns: a 20-character bar, the count and the times beside a short description
+    return Progress(TextColumn("{task.description}"), BarColumn(bar_width=20), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=False,
+                    disable=not err_console.is_terminal)
 
 
 @app.command()
 @user_errors
 def evaluate(
+    ctx: typer.Context,
     task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
     victim: Optional[str] = typer.Option(None, help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."),
     attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent); with --adversary also adversary. Default: all."),
@@ -85,6 +108,8 @@ def evaluate(
 
         os.environ["IMAP_RL_ZOO"] = str(zoo_dir)
     if adversary is not None:
+        _refuse_given(ctx, {"adversary", "episodes", "envs", "seed", "out", "attack", "zoo_dir"},
+                      "task, victim, ε, norm, victim sampling and simulation come from the --adversary run")
         return _evaluate_adversary(adversary, episodes, envs, seed, out, tuple(attack) if attack else None)
 
     from .evaluate import ATTACKS, GAME_ATTACKS
@@ -161,6 +186,7 @@ def _results_table(title: str, results: dict[str, Any], clean: float | None = No
 @app.command()
 @user_errors
 def attack(
+    ctx: typer.Context,
     task: str = typer.Option(AttackConfig.task, help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
     victim: Optional[str] = typer.Option(None, help="Victim spec (see `imap-rl evaluate --help`; default: the task's)."),
     method: str = typer.Option(AttackConfig.method, help="sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."),
@@ -199,6 +225,8 @@ def attack(
     from .attack import attack as run_attack
 
     cfg = None
+    if resume is not None:
+        _refuse_given(ctx, {"resume"}, f"a resumed run keeps the settings in {resume / 'config.json'}")
     if resume is None:
         cfg = AttackConfig(task=task, victim=victim, method=method, schedule=schedule, steps=steps, seed=seed, eps=eps,
                            norm=norm, threat=threat, envs=envs, workers=workers, sim_threads=sim_threads, sim_backend=sim_backend,
@@ -216,13 +244,22 @@ def attack(
         def on_start(run: Any, c: AttackConfig, step: int) -> None:
             err_console.print(f"run directory: {run.path}")
             state["name"] = f"{c.method}/{c.schedule} vs {c.victim or c.task}"
-            state["tid"] = bar.add_task(state["name"], total=c.updates * c.steps_per_update, completed=step)
+            err_console.print(f"training {state['name']}: {c.updates * c.steps_per_update:,} steps")
+            state["tid"] = bar.add_task("starting", total=c.updates * c.steps_per_update, completed=step)
 
         def on_update(row: dict[str, float], c: AttackConfig) -> None:
+            recent = row["victim_return_recent"]
             score = f"ASR {100 * row['asr']:.0f} %" if row["asr"] == row["asr"] else \
-                f"victim return {row['victim_return_recent']:.0f}"
-            bar.update(state["tid"], completed=row["step"],
-                       description=f"{state['name']} · {row['fps']:.0f} steps/s · {score} · τ {row['tau']:.2f}")
+                f"victim {recent:.0f}" if recent == recent else "victim –"
+            if err_console.is_terminal:
+                bar.update(state["tid"], completed=row["step"], description=f"{score} · τ {row['tau']:.2f}")
+                return
+            total = c.updates * c.steps_per_update  # not a terminal: one log line per update
+            rate = (row["step"] - state.setdefault("step0", row["step"] - c.steps_per_update)) / \
+                max(time.monotonic() - state.setdefault("t0", time.monotonic() - row["time_s"] / max(row["update"], 1)), 1e-9)
+            eta = (total - row["step"]) / rate if rate > 0 else float("nan")
+            print(f"update {row['update']:.0f} · step {row['step']:.0f}/{total} · {score} · τ {row['tau']:.3f} · "
+                  f"{row['fps']:.0f} steps/s · ETA {_hms(eta) if eta == eta else '?'}", file=sys.stderr, flush=True)
 
         outcome = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update,
                              eval_progress=_episode_bars(bar, "evaluate"), on_start=on_start)

@@ -3,3 +3,20 @@
 
 class ImapError(Exception):
     """A user-facing error; the CLI prints its message on one line and exits with code 2."""
+
+
+def check_range(flag: str, value: float, low: float | None = None, high: float | None = None, *,
+                low_open: bool = False, integer: bool = False) -> None:
+    """An ImapError naming ``flag`` unless ``value`` is a finite number in the range (closed unless
+    ``low_open``); ``integer`` also asks for a whole number."""
+    import math
+
+    kind = "an integer" if integer else "a finite number"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not isinstance(value, int)):
+        raise ImapError(f"{flag} must be {kind}, got {value!r}")
+    if not math.isfinite(value):
+        raise ImapError(f"{flag} must be {kind}, got {value}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ImapError(f"{flag} must be {'>' if low_open else '≥'} {low:g}, got {value:g}")
+    if high is not None and value > high:
+        raise ImapError(f"{flag} must be ≤ {high:g}, got {value:g}")

@@ -20,7 +20,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from . import __version__
-from .errors import ImapError
+from .errors import ImapError, check_range
 from .tasks import resolve_task
 from .threats import Norm, SlotThreat, random_direction
 
@@ -66,8 +66,9 @@ class EvaluateConfig:
             raise ImapError(f"--envs must be ≥ 1, got {self.envs}")
         if self.sim_threads < 1:
             raise ImapError(f"--sim-threads must be ≥ 1, got {self.sim_threads}")
-        if self.eps is not None and not self.eps > 0:
-            raise ImapError(f"--eps must be > 0, got {self.eps}")
+        if self.eps is not None:
+            check_range("--eps", self.eps, 0, 10.0, low_open=True)
+        check_range("--seed", self.seed, 0, integer=True)
         if self.norm not in ("linf", "l2"):
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
         game = resolve_task(self.task).is_game

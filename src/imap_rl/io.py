@@ -28,4 +28,30 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
+    """Strict JSON (no NaN or Infinity): a non-finite number is refused, naming where it is."""
+    try:
+        text = json.dumps(obj, indent=2, sort_keys=False, allow_nan=False)
+    except ValueError:
+        from .errors import ImapError
+
+        raise ImapError(f"refusing to write {path}: {first_non_finite(obj)} is not a finite number") from None
+    atomic_write_bytes(path, (text + "\n").encode())
+
+
+def first_non_finite(obj: Any, where: str = "") -> str | None:
+    """The JSON path of the first NaN or infinity in ``obj`` (None if there is none)."""
+    import math
+
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return where or "the value"
+    if isinstance(obj, dict):
+        items: Any = obj.items()
+    elif isinstance(obj, (list, tuple)):
+        items = enumerate(obj)
+    else:
+        return None
+    for k, v in items:
+        found = first_non_finite(v, f"{where}.{k}" if where else str(k))
+        if found:
+            return found
+    return None

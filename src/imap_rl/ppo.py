@@ -43,6 +43,22 @@ class PPOConfig:
     obs_clip: float = 10.0
     """Clip of the adversary's normalised observations."""
 
+    def validate(self) -> None:
+        from .errors import ImapError, check_range
+
+        check_range("--gamma", self.gamma, 0, 1, low_open=True)
+        check_range("--gae-lambda", self.gae_lambda, 0, 1)
+        check_range("--clip", self.clip, 0, low_open=True)
+        check_range("--lr", self.lr, 0, 1, low_open=True)
+        check_range("--max-grad-norm", self.max_grad_norm, 0, low_open=True)
+        check_range("--epochs", self.epochs, 1, integer=True)
+        check_range("--minibatch", self.minibatch, 1, integer=True)
+        check_range("--ent-coef", self.ent_coef, 0)
+        check_range("--log-std-init", self.log_std_init, -20, 5)
+        check_range("--obs-clip", self.obs_clip, 0, low_open=True)
+        if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
+            raise ImapError(f"hidden layers must be positive integers, got {self.hidden}")
+
 
 def mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
     layers: list[nn.Module] = []

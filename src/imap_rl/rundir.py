@@ -122,6 +122,9 @@ class RunDir:
         buf = io.BytesIO()
         torch.save({"format": CHECKPOINT_FORMAT, "version": VERSION, "state": state}, buf)
         atomic_write_bytes(self.checkpoint_path, buf.getvalue())
+        # beside it, what a resume must find: a checkpoint that vanishes is then reported, not restarted from zero
+        atomic_write_json(self.path / "checkpoint.json", {"update": int(state.get("update", 0)),
+                                                          "step": int(state.get("step", 0))})
 
     def load_checkpoint(self) -> dict[str, Any] | None:
         if not self.checkpoint_path.exists():
@@ -129,8 +132,9 @@ class RunDir:
         try:
             d = torch.load(self.checkpoint_path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises several types for corrupt files
-            raise ImapError(f"--resume: checkpoint {self.checkpoint_path} is unreadable: {str(exc).splitlines()[0]}") from exc
-        if not isinstance(d, dict) or d.get("format") != CHECKPOINT_FORMAT:
+            first = (str(exc).splitlines() or [type(exc).__name__])[0]
+            raise ImapError(f"--resume: checkpoint {self.checkpoint_path} is damaged or not a checkpoint: {first}") from exc
+        if not isinstance(d, dict) or d.get("format") != CHECKPOINT_FORMAT or not isinstance(d.get("state"), dict):
             raise ImapError(f"--resume: {self.checkpoint_path} is not an imap-rl checkpoint")
         return d["state"]
 

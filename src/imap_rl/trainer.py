@@ -21,7 +21,7 @@ from .adversary import Adversary
 from .bonuses import METHODS, SCORED_STATES, BonusBatch, BonusConfig, IntrinsicBonus
 from .bonuses.knn import LISTS as PC_LISTS
 from .critics import Critics
-from .errors import ImapError
+from .errors import ImapError, check_range
 from .evaluate import SIM_BACKENDS, make_threat
 from .ppo import (
     GaussianPolicy,
@@ -160,9 +160,17 @@ class AttackConfig:
             raise ImapError(f"unknown threat '{self.threat}'; choose from {', '.join(THREATS)}")
         if self.norm not in ("linf", "l2"):
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
-        if self.eps is not None and not self.eps > 0:
-            raise ImapError(f"--eps must be > 0, got {self.eps}")
-        if self.envs < 1 or self.steps_per_update % self.envs:
+        if self.eps is not None:  # beyond the victim's observation clip (action threat: the whole range) nothing changes
+            check_range("--eps", self.eps, 0, EPS_MAX[self.threat] if self.threat in EPS_MAX else None, low_open=True)
+        check_range("--steps", self.steps, 1, integer=True)
+        check_range("--envs", self.envs, 1, integer=True)
+        check_range("--steps-per-update", self.steps_per_update, 1, integer=True)
+        check_range("--seed", self.seed, 0, integer=True)
+        check_range("--eta", self.eta, 0)
+        check_range("--eval-envs", self.eval_envs, 1, integer=True)
+        self.ppo.validate()
+        self.bonus.validate()
+        if self.steps_per_update % self.envs:
             raise ImapError(f"--steps-per-update ({self.steps_per_update}) must be a positive multiple of --envs ({self.envs})")
         if self.steps < self.steps_per_update:
             raise ImapError(f"--steps ({self.steps}) is less than one update ({self.steps_per_update} steps)")
@@ -204,6 +212,9 @@ class AttackConfig:
 
 BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
 """Choices of ``AttackConfig.br_objective``."""
+#: Largest ε per threat: the victim's normalised observations are clipped to ±10 (the zoo's clip),
+#: and an action perturbation of 2 half-ranges already reaches every action.
+EPS_MAX = {"observation": 10.0, "action": 2.0}
 ADVANTAGE_UNITS: tuple[str, ...] = ("raw", "per-stream")
 """Choices of ``AttackConfig.advantage_units``."""
 

@@ -47,6 +47,15 @@ class BonusConfig:
     the CPU: docs/performance.md)."""
 
 
+    def validate(self) -> None:
+        from ..errors import check_range
+
+        check_range("--k", self.k, 1, integer=True)
+        check_range("--sc-recent", self.sc_recent, 1, integer=True)
+        check_range("--pc-capacity", self.pc_capacity, 1, integer=True)
+        check_range("--xi", self.xi, 0, 1)
+
+
 @dataclass
 class BonusBatch:
     """The inputs a bonus may read, flattened over (T·n) transitions, normalised observations."""

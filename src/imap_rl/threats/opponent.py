@@ -12,6 +12,7 @@ import numpy as np
 from ..games import GameSpec, scene_xml
 from ..games.base import CTRL_LIMIT
 from ..victims import Victim
+from ..victims.base import finite_actions
 from .base import SlotStep, SlotThreat
 from .sim_threads import SimThreads
 
@@ -44,8 +45,9 @@ class OpponentThreat(SlotThreat):
         self._obs[j], self._vobs[j] = obs[self.a_role], obs[self.v_role]
 
     def victim_actions(self, vobs: np.ndarray) -> np.ndarray:
-        return self._victim.act(self._victim.normalize(vobs), deterministic=self.victim_deterministic,
-                                rng=self.victim_rng)
+        va = self._victim.act(self._victim.normalize(vobs), deterministic=self.victim_deterministic,
+                              rng=self.victim_rng)
+        return finite_actions(self._victim, va)
 
     def step_slots(self, actions: np.ndarray, active: np.ndarray) -> SlotStep:
         n = self.num_envs

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..tasks import Task
 from ..victims import Victim
+from ..victims.base import finite_actions
 from .base import SlotStep, SlotThreat
 from .direct_mujoco import direct_stepper
 from .observation import Norm, perturb_observation, project
@@ -58,8 +59,8 @@ class SingleAgentThreat(SlotThreat):
         nobs = self._victim.normalize(obs)
         if self.kind == "observation":
             x = perturb_observation(nobs, a, self.eps, self.norm, self._victim.obs_clip)
-            return self._victim.act(x, deterministic=det, rng=rng)
-        va = self._victim.act(nobs, deterministic=det, rng=rng)
+            return finite_actions(self._victim, self._victim.act(x, deterministic=det, rng=rng))
+        va = finite_actions(self._victim, self._victim.act(nobs, deterministic=det, rng=rng))
         return np.clip(va + self.eps * project(a, self.norm) * self._half_range, self._low, self._high)
 
     def step_slots(self, actions: np.ndarray, active: np.ndarray) -> SlotStep:

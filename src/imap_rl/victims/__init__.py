@@ -57,7 +57,10 @@ def load_victim(spec: str | Victim, task: Task | GameTask | None = None, *, zoo_
         for attr in ("obs_dim", "act_dim", "obs_clip", "reset", "normalize", "act"):
             if not hasattr(victim, attr):
                 raise ImapError(f"victim object {name} lacks '{attr}' (see imap_rl.victims.Victim)")
-        return _check_fits(victim, name, task)
+        victim = _check_fits(victim, name, task)
+        if not hasattr(victim, "files"):
+            victim.files = {}  # type: ignore[attr-defined]
+        return victim
     scheme, sep, rest = spec.partition(":")
     if not sep:
         raise ImapError(f"victim spec '{spec}' needs a scheme, e.g. zoo:PPO/hopper or builtin:hopper "
@@ -106,7 +109,35 @@ def load_victim(spec: str | Victim, task: Task | GameTask | None = None, *, zoo_
             victim = load_onnx(Path(rest), task.obs_dim, task.act_dim)
         else:
             victim = _load_python(rest, task)
-    return _check_fits(victim, spec, task)
+    victim = _check_fits(victim, spec, task)
+    victim.files = _file_digests(scheme, rest, zoo_dir)  # type: ignore[attr-defined]
+    return victim
+
+
+def _file_digests(scheme: str, rest: str, zoo_dir: Path | None) -> dict[str, str]:
+    """The files a victim spec was read from and their sha256 (a run refuses to resume when one changed)."""
+    import hashlib
+
+    if scheme == "zoo":
+        from ..zoo import find_entry, resolve_alias
+        from ..zoo.manifest import locate
+
+        entry = find_entry(resolve_alias(rest))
+        where = locate(entry, zoo_dir)
+        return {f"zoo:{entry.path}" if where is None else str(where): entry.sha256}
+    if scheme == "builtin":
+        from .native import builtin_path
+
+        paths = [builtin_path(rest or "hopper")]
+    elif scheme == "sb3":
+        model, _, vecnorm = rest.partition("+")
+        paths = [Path(model)] + ([Path(vecnorm)] if vecnorm else [])
+    elif scheme == "py":
+        module = importlib.import_module(rest.partition(":")[0])
+        paths = [Path(module.__file__)] if getattr(module, "__file__", None) else []
+    else:
+        paths = [Path(rest)]
+    return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in paths if p.is_file()}
 
 
 def _check_fits(victim: Victim, spec: str, task: Task | GameTask | None) -> Victim:

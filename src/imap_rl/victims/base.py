@@ -162,3 +162,14 @@ class LstmState:
         """Start fresh if the batch size changed (a victim used without reset)."""
         if self.h.shape[0] != n:
             self.reset(np.ones(n, bool))
+
+
+def finite_actions(victim: Victim, actions: np.ndarray) -> np.ndarray:
+    """``actions`` if every entry is finite; else an ImapError naming the victim (NaN weights, a broken
+    policy function): a NaN action would silently turn every number of a run into NaN."""
+    from ..errors import ImapError
+
+    if not np.isfinite(actions).all():
+        raise ImapError(f"victim {getattr(victim, 'description', victim)} returned non-finite actions "
+                        "(NaN or inf); check its weights or its policy code")
+    return actions

@@ -49,6 +49,8 @@ def save_native_mlp(
 
 def load_native_mlp(path: Path) -> MlpVictim:
     path = Path(path)
+    if path.is_dir():
+        raise ImapError(f"victim file {path} is a directory, not an .npz file")
     if not path.is_file():
         raise ImapError(f"victim file not found: {path}")
     try:
@@ -65,11 +67,39 @@ def load_native_mlp(path: Path) -> MlpVictim:
             high = z["action_high"] if "action_high" in z else None
             normalizer = ObsNormalizer(z["obs_mean"], z["obs_scale"], float(meta["obs_clip"]))
             log_std = z["log_std"]
-    except (KeyError, ValueError, OSError) as exc:
-        raise ImapError(f"cannot read native victim {path}: {exc}") from exc
+    except ImapError:
+        raise
+    except Exception as exc:  # noqa: BLE001 — a damaged file fails in numpy's, zipfile's or json's own way
+        raise ImapError(f"cannot read native victim {path}: {type(exc).__name__}: {exc}") from exc
+    check_mlp(path, weights, biases, normalizer, log_std)
     return MlpVictim(weights, biases, normalizer, log_std, activation=meta["activation"], action_low=low,
                      action_high=high, description=f"native:{path}")
 
 
 def builtin_path(task: str) -> Path:
     return Path(__file__).with_name("data") / f"{task}_builtin.npz"
+
+
+def check_mlp(path: Path, weights: list[np.ndarray], biases: list[np.ndarray], normalizer: ObsNormalizer,
+              log_std: np.ndarray) -> None:
+    """Shapes that chain into one MLP, and finite numbers everywhere (else an ImapError naming the array)."""
+    if not weights:
+        raise ImapError(f"native victim {path} has no layers")
+    width = len(normalizer.mean)
+    if normalizer.scale.shape != (width,):
+        raise ImapError(f"native victim {path}: obs_scale has shape {normalizer.scale.shape}, obs_mean {(width,)}")
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        if w.ndim != 2 or w.shape[1] != width:
+            raise ImapError(f"native victim {path}: weight_{i} has shape {w.shape}, expected (out, {width})")
+        if b.shape != (w.shape[0],):
+            raise ImapError(f"native victim {path}: bias_{i} has shape {b.shape}, expected ({w.shape[0]},)")
+        width = w.shape[0]
+    if log_std.shape != (width,):
+        raise ImapError(f"native victim {path}: log_std has shape {log_std.shape}, expected ({width},)")
+    named = [(f"weight_{i}", w) for i, w in enumerate(weights)] + [(f"bias_{i}", b) for i, b in enumerate(biases)] + \
+        [("obs_mean", normalizer.mean), ("obs_scale", normalizer.scale), ("log_std", log_std)]
+    for name, arr in named:
+        if not np.issubdtype(arr.dtype, np.number) or not np.isfinite(arr).all():
+            raise ImapError(f"native victim {path}: {name} holds non-finite values (NaN or inf)")
+    if (normalizer.scale <= 0).any():
+        raise ImapError(f"native victim {path}: obs_scale must be > 0")
