@@ -114,8 +114,8 @@ def test_resume_rejects_foreign_and_unreadable_dirs(tmp_path):
     (run / "checkpoint.pt").write_bytes(b"garbage")
     with pytest.raises(ImapError, match="checkpoint .* is unreadable"):
         attack(resume=run)
-    after = {p.name: p.stat().st_mtime_ns for p in run.iterdir() if p.name != "checkpoint.pt"}
-    assert after == {k: v for k, v in before.items() if k != "checkpoint.pt"}
+    after = {p.name: p.stat().st_mtime_ns for p in run.iterdir() if p.name not in ("checkpoint.pt", ".lock")}
+    assert after == {k: v for k, v in before.items() if k not in ("checkpoint.pt", ".lock")}
 
 
 def _cli(args, **kw):

@@ -231,3 +231,14 @@ def test_report_page_shows_its_table_and_images_in_a_headless_browser(tiny_study
 
     img = Image.open(shot).convert("L")
     assert img.size == (1300, 1800) and len(set(img.getdata())) > 50  # a rendered page, not a blank one
+
+
+def test_report_never_averages_runs_with_different_settings(tmp_path):
+    for name, units in (("raw", "raw"), ("per", "per-stream")):
+        p = tmp_path / f"{name}.toml"
+        p.write_text(spec_text(attacks='["pc"]', seeds="[0]", options=TINY_OPTIONS.replace(
+            "[options]", f'[options]\nadvantage_units = "{units}"')))
+        run_study(StudySpec.from_toml(p), tmp_path / name, backend="local")
+    report([tmp_path / "raw", tmp_path / "per"], tmp_path / "r", videos=False, plots=False)
+    attacks = {r["attack"] for r in json.loads((tmp_path / "r" / "table.json").read_text())["rows"]}
+    assert attacks == {"none", "random", "pc [advantage_units=raw]", "pc [advantage_units=per-stream]"}

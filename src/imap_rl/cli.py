@@ -409,7 +409,7 @@ def report(
     from .report import report as make_report
 
     rep = make_report(paths, out, videos=videos)
-    console.print((out / "table.md").read_text(), highlight=False)
+    console.print((out / "table.md").read_text(), highlight=False, markup=False)
     if rep.unfinished:
         err_console.print(f"{len(rep.unfinished)} unfinished runs left out (listed in table.md)")
     console.print(f"wrote {len(rep.files)} files to {out} (open {out / 'index.html'})")

@@ -64,11 +64,15 @@ class Run:
     def victim(self) -> str:
         return self.config.get("victim") or f"default ({self.config['task']})"
 
+    variant: str = ""
+    """The settings in which this run differs from others of the report (beyond the row and column)."""
+
     @property
     def attack(self) -> str:
         from .study import attack_label
 
-        return attack_label(self.config["method"], self.config["schedule"])
+        label = attack_label(self.config["method"], self.config["schedule"])
+        return f"{label} [{self.variant}]" if self.variant else label
 
     @property
     def metric(self) -> str:
@@ -133,6 +137,57 @@ def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
         for d in found:
             visit(d)
     return finished, unfinished
+
+
+#: Settings that name a table's group, row or column, or that change timing only (the same results).
+_NOT_A_VARIANT = {"task", "victim", "method", "schedule", "steps", "seed", "eps", "norm", "threat", "workers",
+                  "sim_threads", "sim_backend", "critic_process", "torch_threads", "checkpoint_every", "snapshot_every",
+                  "eval_envs", "bonus.pc_background", "bonus.pc_lists"}
+
+
+def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in config.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def label_variants(runs: list[Run]) -> None:
+    """Runs that differ in a setting other than their row, column and seed are never averaged together:
+    every setting that varies across the report is added to the attack's label, e.g. ``pc
+    [advantage_units=per-stream]``. Settings that only change speed are ignored."""
+    from .trainer import AttackConfig
+
+    flats = []
+    for r in runs:
+        try:  # the defaults of today for fields an older run did not record, as a resume reads them
+            flat = _flat(AttackConfig.from_dict(r.config).to_dict())
+        except (TypeError, ValueError):
+            flat = _flat(r.config)
+        flats.append({k: v for k, v in flat.items() if k not in _irrelevant(flat)})
+    keys = sorted({k for f in flats for k in f} - _NOT_A_VARIANT)
+    varying = [k for k in keys if len({repr(f.get(k, "–")) for f in flats}) > 1]
+    for r, f in zip(runs, flats):
+        r.variant = ", ".join(f"{k.split('.')[-1]}={f[k]}" for k in varying if k in f)
+
+
+def _irrelevant(flat: dict[str, Any]) -> set[str]:
+    """Settings a run's method and schedule never read (SA-RL has no intrinsic stream, …)."""
+    out: set[str] = set()
+    if flat.get("method") in ("sa-rl", "ap-marl"):
+        out |= {k for k in flat if k.startswith("bonus.")} | {"advantage_units", "eta", "br_objective"}
+    if flat.get("schedule") != "br":
+        out |= {"eta", "br_objective"}
+    if flat.get("method") not in ("sc", "pc"):
+        out |= {"bonus.scored_state", "bonus.k", "bonus.xi"}
+    if flat.get("method") != "sc":
+        out.add("bonus.sc_recent")
+    if flat.get("method") != "pc":
+        out.add("bonus.pc_capacity")
+    return out
 
 
 def bootstrap_ci(values: list[float], seed: int = 0) -> tuple[float, float]:
@@ -220,7 +275,7 @@ def _metric(group: tuple[Any, ...]) -> str:
 
 
 def _attack_key(name: str) -> tuple[int, str]:
-    base, _, schedule = name.partition("+")
+    base, _, schedule = name.split(" [")[0].partition("+")
     i = ATTACK_ORDER.index(base) if base in ATTACK_ORDER else len(ATTACK_ORDER)
     return (i * 2 + (1 if schedule else 0), name)
 
@@ -525,6 +580,7 @@ def report(paths: Iterable[Path | str], out: Path | str, *, videos: bool = True,
     runs, unfinished = find_runs([Path(p) for p in paths])
     if not runs:
         raise ImapError("no finished runs to report" + (f" ({len(unfinished)} unfinished)" if unfinished else ""))
+    label_variants(runs)
     rows = build_rows(runs)
     files: dict[str, bytes] = {
         "table.md": render_markdown(rows, unfinished).encode(),

@@ -132,8 +132,9 @@ class RunDir:
         try:
             d = torch.load(self.checkpoint_path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises several types for corrupt files
-            first = (str(exc).splitlines() or [type(exc).__name__])[0]
-            raise ImapError(f"--resume: checkpoint {self.checkpoint_path} is damaged or not a checkpoint: {first}") from exc
+            first = (str(exc).splitlines() or [type(exc).__name__])[0].split(". ")[0]
+            raise ImapError(f"--resume: checkpoint {self.checkpoint_path} is unreadable (damaged, or not a "
+                            f"checkpoint): {first}") from exc
         if not isinstance(d, dict) or d.get("format") != CHECKPOINT_FORMAT or not isinstance(d.get("state"), dict):
             raise ImapError(f"--resume: {self.checkpoint_path} is not an imap-rl checkpoint")
         return d["state"]
