@@ -296,7 +296,7 @@ def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
     """A game is a success task for BR (SPEC): by default J_k is the adversary's win rate over the
     episodes that ended in the batch and the target is min(1.2·J_{k-1}, 1); ``per-step`` feeds the
     mean reward per step (the ±1 outcomes arrive at episode ends). Replaying the logged batches
-    through Schedule gives the logged λ and τ, update by update."""
+    through Schedule gives the logged λ and τ, update by update (τ_k is set from batch k itself)."""
     from imap_rl.schedules import Schedule
 
     cfg = AttackConfig(task="you-shall-not-pass", method="pc", schedule="br", steps=3 * 2048, envs=16,
@@ -307,13 +307,13 @@ def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
     assert [int(r["episodes"]) > 0 for r in rows] == [False, True, True]  # episodes last > 128 steps per env
     replay = Schedule("br", eta=cfg.eta, success_task=objective == "auto")
     for r in rows:
-        assert float(r["tau"]) == pytest.approx(replay.tau)  # τ used in this update
         n = int(r["episodes"])
         if objective == "auto":  # no episode ended: J_k is J_{k-1} (0 before any)
             j = float(r["asr"]) if n else (replay.prev_j if replay.prev_j is not None else 0.0)
         else:
             j = float(r["r_ex"]) * n / cfg.steps_per_update if n else 0.0  # r_ex: the mean outcome per episode
         replay.update(0.0, j)
+        assert float(r["tau"]) == pytest.approx(replay.tau)  # τ used in this update, from this batch
         assert float(r["lambda"]) == pytest.approx(replay.lam, abs=1e-12)
     assert json.loads((tmp_path / "r" / "config.json").read_text())["config"]["br_objective"] == objective
 

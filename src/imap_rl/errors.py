@@ -4,6 +4,10 @@
 class ImapError(Exception):
     """A user-facing error; the CLI prints its message on one line and exits with code 2."""
 
+    def __init__(self, message: object = "") -> None:
+        text = str(message)  # one line, whatever a wrapped library's message held
+        super().__init__(" ".join(text.split()) if "\n" in text else text)
+
 
 def check_range(flag: str, value: float, low: float | None = None, high: float | None = None, *,
                 low_open: bool = False, integer: bool = False) -> None:

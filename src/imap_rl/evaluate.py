@@ -60,6 +60,13 @@ class EvaluateConfig:
     """Threads running MuJoCo (the same episodes with any number)."""
 
     def validate(self) -> None:
+        check_range("--episodes", self.episodes, 1, integer=True)
+        check_range("--envs", self.envs, 1, integer=True)
+        check_range("--sim-threads", self.sim_threads, 1, integer=True)
+        if not isinstance(self.task, str) or not isinstance(self.norm, str) or not isinstance(self.deterministic, bool):
+            raise ImapError("task and norm must be names and deterministic true or false")
+        if self.victim is not None and not isinstance(self.victim, str):
+            raise ImapError(f"victim must be a victim spec, got {self.victim!r}")
         if self.episodes < 1:
             raise ImapError(f"--episodes must be ≥ 1, got {self.episodes}")
         if self.envs < 1:

@@ -56,7 +56,8 @@ class PPOConfig:
         check_range("--ent-coef", self.ent_coef, 0)
         check_range("--log-std-init", self.log_std_init, -20, 5)
         check_range("--obs-clip", self.obs_clip, 0, low_open=True)
-        if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
+        if not isinstance(self.hidden, (tuple, list)) or not self.hidden or \
+                any(not isinstance(h, int) or isinstance(h, bool) or h < 1 for h in self.hidden):
             raise ImapError(f"hidden layers must be positive integers, got {self.hidden}")
 
 

@@ -155,16 +155,25 @@ class RunDir:
         if not self.metrics_path.exists():
             return
         rows = []
-        with self.metrics_path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            for r in reader:
-                torn = None in r or None in r.values()  # too many or too few cells
-                try:
-                    if torn or int(r["update"]) > last_update:
+        try:
+            with self.metrics_path.open(newline="") as f:
+                reader = csv.DictReader(f)
+                if reader.fieldnames is not None and "update" not in reader.fieldnames:
+                    raise ImapError(f"{self.metrics_path} is damaged (its header has no 'update' column); "
+                                    "restore it, or move the run aside to start afresh")
+                for r in reader:
+                    torn = None in r or None in r.values()  # too many or too few cells
+                    try:
+                        if torn or int(r["update"]) > last_update:
+                            break
+                    except (TypeError, ValueError):
                         break
-                except (TypeError, ValueError):
-                    break
-                rows.append(r)
+                    rows.append(r)
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise ImapError(f"{self.metrics_path} is damaged ({exc}); restore it, or move the run aside") from exc
+        if [int(r["update"]) for r in rows] != list(range(1, len(rows) + 1)) or len(rows) < last_update:
+            raise ImapError(f"{self.metrics_path} does not hold updates 1…{last_update} once each (the checkpoint's); "
+                            "rows were lost or changed: restore it, or move the run aside to start afresh")
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=fields)
         w.writeheader()
@@ -174,8 +183,12 @@ class RunDir:
     def read_metrics(self) -> list[dict[str, float]]:
         if not self.metrics_path.exists():
             return []
-        with self.metrics_path.open(newline="") as f:
-            return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]
+        try:
+            with self.metrics_path.open(newline="") as f:
+                return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items() if k is not None}
+                        for r in csv.DictReader(f)]
+        except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
+            raise ImapError(f"{self.metrics_path} is damaged: {exc}") from exc
 
 
 def slug(text: str) -> str:

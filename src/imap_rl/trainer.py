@@ -128,6 +128,7 @@ class AttackConfig:
             f"{OBJECT}{getattr(self.victim, 'description', type(self.victim).__name__)}"
 
     def validate(self) -> None:
+        _check_types(self, task=(str, Task), victim=(str, type(None), object))
         for what, name in (("task", self.task_name), ("victim", self.victim_name)):
             if name is not None and name.startswith(OBJECT):
                 if isinstance(getattr(self, what), str):
@@ -168,6 +169,8 @@ class AttackConfig:
         check_range("--seed", self.seed, 0, integer=True)
         check_range("--eta", self.eta, 0)
         check_range("--eval-envs", self.eval_envs, 1, integer=True)
+        if not isinstance(self.ppo, PPOConfig) or not isinstance(self.bonus, BonusConfig):
+            raise ImapError("ppo and bonus must be a PPOConfig and a BonusConfig")
         self.ppo.validate()
         self.bonus.validate()
         if self.steps_per_update % self.envs:
@@ -208,6 +211,25 @@ class AttackConfig:
         ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
         bonus = BonusConfig(**{"scored_state": "next", **d.pop("bonus", {})})  # older runs scored s_{t+1}
         return cls(**d, ppo=ppo, bonus=bonus)
+
+
+def _check_types(cfg: Any, **allowed: tuple[type, ...]) -> None:
+    """Each field holds a value of its declared kind (a string where the default is one, a bool for
+    flags); ``allowed`` widens it for fields that also take objects."""
+    import dataclasses
+
+    for f in dataclasses.fields(cfg):
+        value, default = getattr(cfg, f.name), f.default
+        kinds = allowed.get(f.name)
+        if kinds is not None:
+            if f.name == "victim" and value is not None and not isinstance(value, str) and not hasattr(value, "act"):
+                raise ImapError(f"victim must be a victim spec or a Victim object, got {value!r}")
+            if f.name != "victim" and not isinstance(value, kinds):
+                raise ImapError(f"{f.name} must be a name or a {kinds[-1].__name__}, got {value!r}")
+        elif isinstance(default, bool) and not isinstance(value, bool):
+            raise ImapError(f"--{f.name.replace('_', '-')} must be true or false, got {value!r}")
+        elif isinstance(default, str) and not isinstance(value, str):
+            raise ImapError(f"--{f.name.replace('_', '-')} must be a name, got {value!r}")
 
 
 BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
