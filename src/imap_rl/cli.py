@@ -361,7 +361,7 @@ class _study_progress:
 
     def __init__(self) -> None:
         self.live = None
-        self.last_line = ""
+        self.last_line: Any = None
         self.last_time = 0.0
         if err_console.is_terminal:
             from rich.live import Live
@@ -383,10 +383,11 @@ class _study_progress:
                 table.add_row(f"[red]{name}[/]", f"[red]failed: {err}[/]")
             self.live.update(table)
             return
-        now = time.monotonic()
-        if head != self.last_line or now - self.last_time > 60 or s["final"]:
+        now = time.monotonic()  # a line when a cell starts, ends or fails, and every 30 s
+        state = (s["done"], len(s["running"]), len(s["failed"]))
+        if state != self.last_line or now - self.last_time > 30 or s["final"]:
             print(f"sweep: {head}", file=sys.stderr, flush=True)
-            self.last_line, self.last_time = head, now
+            self.last_line, self.last_time = state, now
 
     def close(self) -> None:
         if self.live is not None:
@@ -413,6 +414,20 @@ def report(
     if rep.unfinished:
         err_console.print(f"{len(rep.unfinished)} unfinished runs left out (listed in table.md)")
     console.print(f"wrote {len(rep.files)} files to {out} (open {out / 'index.html'})")
+
+
+@app.command()
+@user_errors
+def records(
+    paths: list[Path] = typer.Argument(..., help="Study folders or attack run directories."),
+    out: Path = typer.Option(..., help="Folder to copy the records into (one folder per run)."),
+) -> None:
+    """Copy finished runs' small records (config, metrics, evaluation, adversary; no checkpoints) to commit them."""
+    from .study import copy_records
+
+    written = copy_records(paths, out)
+    size = sum(f.stat().st_size for d in written for f in d.iterdir())
+    console.print(f"copied {len(written)} records ({size / 1e6:.1f} MB) into {out}")
 
 
 @zoo_app.command("list")

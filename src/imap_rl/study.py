@@ -487,3 +487,28 @@ def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: fl
     finally:
         if started_here:
             ray.shutdown()
+
+
+#: The small files of a finished run that are worth keeping in a repository (no checkpoint, no TensorBoard).
+RECORD_FILES = ("config.json", "metrics.csv", "evaluation.json", "adversary.pt")
+
+
+def copy_records(sources: list[Path], dest: Path) -> list[Path]:
+    """Copy the finished runs under ``sources`` (study folders or run directories) into ``dest/<run name>/``
+    as records: config, metrics, evaluation and the final adversary. A record replays its evaluation
+    (``imap-rl evaluate --adversary``) and feeds ``imap-rl report``; an existing record is left as it is."""
+    from .report import find_runs
+
+    runs, _ = find_runs(sources)
+    written = []
+    for run in runs:
+        target = Path(dest) / run.path.name
+        if (target / "evaluation.json").exists():
+            continue
+        missing = [f for f in RECORD_FILES if not (run.path / f).exists()]
+        if missing:
+            raise ImapError(f"{run.path} lacks {', '.join(missing)}; not a finished run")
+        for name in RECORD_FILES:
+            atomic_write_bytes(target / name, (run.path / name).read_bytes())
+        written.append(target)
+    return written
