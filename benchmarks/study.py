@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--spec", default="experiments/smoke.toml")
     ap.add_argument("--out", default=None, help="write the figures as JSON here")
     ap.add_argument("--cpus-per-cell", type=float, default=1.0)
+    ap.add_argument("--backends", default="ray,local", help="comma-separated: ray, local")
     args = ap.parse_args()
     spec = StudySpec.from_toml(args.spec)
     cells = spec.cells()
@@ -42,16 +43,17 @@ def main() -> None:
             attack(c.config, run_dir=root / "sequential" / "runs" / c.name)
         sequential = time.perf_counter() - t0
         times = {"sequential": sequential}
-        for backend in ("ray", "local"):
+        backends = [b for b in args.backends.split(",") if b]
+        for backend in backends:
             t0 = time.perf_counter()
             run_study(spec, root / backend, backend=backend, cpus_per_cell=args.cpus_per_cell)
             times[backend] = time.perf_counter() - t0
-        same = {b: _adversary_returns(root / b) == _adversary_returns(root / "sequential") for b in ("ray", "local")}
+        same = {b: _adversary_returns(root / b) == _adversary_returns(root / "sequential") for b in backends}
     finally:
         shutil.rmtree(root, ignore_errors=True)
     out = {"spec": args.spec, "cells": len(cells), "cpus": os.cpu_count(), "cpu": platform.processor() or platform.machine(),
            "cpus_per_cell": args.cpus_per_cell, "seconds": times,
-           "speedup_vs_sequential": {b: times["sequential"] / times[b] for b in ("ray", "local")},
+           "speedup_vs_sequential": {b: times["sequential"] / times[b] for b in backends},
            "same_results_as_sequential": same, "versions": versions()}
     for name, t in times.items():
         print(f"{name:>10}: {t:7.1f} s" + ("" if name == "sequential" else f"  ({times['sequential'] / t:.2f}× sequential)"))

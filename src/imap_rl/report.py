@@ -169,7 +169,7 @@ def label_variants(runs: list[Run]) -> None:
             flat = _flat(r.config)
         flats.append({k: v for k, v in flat.items() if k not in _irrelevant(flat)})
     keys = sorted({k for f in flats for k in f} - _NOT_A_VARIANT)
-    varying = [k for k in keys if len({repr(f.get(k, "–")) for f in flats}) > 1]
+    varying = [k for k in keys if len({repr(f[k]) for f in flats if k in f}) > 1]
     for r, f in zip(runs, flats):
         r.variant = ", ".join(f"{k.split('.')[-1]}={f[k]}" for k in varying if k in f)
 

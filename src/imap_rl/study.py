@@ -406,15 +406,10 @@ def _local_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: 
                                 initializer=_end_with_parent) as pool:
         futures = {pool.submit(run_cell, c.name, c.config.to_dict(), str(study_dir / "runs" / c.name)): c
                    for c in cells}
-        started: set[str] = set()
         pending = set(futures)
         while pending:
             done, pending = cf.wait(pending, timeout=2.0, return_when=cf.FIRST_COMPLETED)
-            for fut in futures:  # a future is running once the pool picked it up
-                name = futures[fut].name
-                if fut.running() and name not in started:
-                    started.add(name)
-                    tracker.started(name)
+            _mark_started(cells, study_dir, tracker)
             for fut in done:
                 cell = futures[fut]
                 try:
@@ -423,6 +418,14 @@ def _local_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: 
                     yield CellOutcome(cell.name, "failed", error=f"worker process died: {exc}")
             if not done:
                 tracker.report()
+
+
+def _mark_started(cells: list[Cell], study_dir: Path, tracker: _Tracker) -> None:
+    """A cell runs while a process holds its run directory (queued work does not count)."""
+    for c in cells:
+        if c.name not in tracker.running and c.name not in tracker.done and c.name not in tracker.failed \
+                and RunDir(study_dir / "runs" / c.name).is_locked():
+            tracker.started(c.name)
 
 
 def _end_with_parent() -> None:
@@ -473,9 +476,7 @@ def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: fl
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1, timeout=2.0)
-            for name in {c.name for c in cells} - tracker.running - tracker.done - set(tracker.failed):
-                if RunDir(study_dir / "runs" / name).is_locked():
-                    tracker.started(name)
+            _mark_started(cells, study_dir, tracker)
             for ref in done:
                 cell = refs[ref]
                 try:
