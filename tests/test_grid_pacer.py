@@ -1,6 +1,5 @@
 """experiments/pacer.py and the grid's --lockstep / SIGTERM: leaders wait, paced runs compute the same numbers."""
 import csv
-import importlib.util
 import json
 import os
 import signal
