@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 from .errors import ImapError
 from .evaluate import evaluate_adversary, versions
-from .io import atomic_write_json
+from .io import atomic_write_json, check_writable
 from .rundir import RunDir, default_run_path
 from .tasks import Task
 from .trainer import METRIC_FIELDS, AttackConfig, Trainer, build_training_threat
@@ -109,11 +109,12 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
     cfg = replace(config or AttackConfig(), **options) if options else (config or AttackConfig())
     cfg = _with_objects(cfg, task, victim)
     cfg.validate()
+    path = Path(run_dir) if run_dir else default_run_path(cfg.task_name, cfg.victim_name, cfg.method, cfg.schedule,
+                                                          cfg.seed)
+    check_writable(path, "run directory", folder=True)
     threat = build_training_threat(cfg)  # loads the victim: fails before anything is written
     try:
-        run = RunDir.create(Path(run_dir) if run_dir else default_run_path(cfg.task_name, cfg.victim_name, cfg.method,
-                                                                           cfg.schedule, cfg.seed),
-                            {"config": cfg.to_dict(), "victim": threat.victim.description,
+        run = RunDir.create(path, {"config": cfg.to_dict(), "victim": threat.victim.description,
                              "files": dict(getattr(threat.victim, "files", {})), "versions": versions(),
                              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     except BaseException:

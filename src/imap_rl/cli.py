@@ -20,6 +20,7 @@ from .bonuses import BonusConfig
 from .errors import ImapError
 from .evaluate import EvaluateConfig
 from .ppo import PPOConfig
+from .io import check_writable
 from .rundir import slug
 from .trainer import AttackConfig
 
@@ -38,7 +39,11 @@ def user_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except ImapError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True, markup=True)
+            raise typer.Exit(2) from None
+        except OSError as exc:  # the file system said no (permissions, a full disk, a vanished folder)
+            where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+            err_console.print(f"[bold red]error:[/] {exc.strerror or exc}{where}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
@@ -120,12 +125,14 @@ def evaluate(
                          else episodes, envs=EvaluateConfig.envs if envs is None else envs, seed=seed,
                          eps=eps, norm=norm, deterministic=not stochastic, sim_threads=sim_threads)  # type: ignore[arg-type]
     cfg.validate()
+    path = out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{slug(task)}-{slug(cfg.victim or 'default')}.json"
+    check_writable(path, "--out")
     with _progress() as bar:
         result = run(cfg, _episode_bars(bar, f"{task} · {victim or 'default victim'}"))
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     eps = f" · ε={result['config']['eps']} ({norm})" if result["config"]["eps"] is not None else ""
     console.print(_results_table(f"{result['config']['task']} · {result['victim']}{eps}", result["results"], clean))
-    _write(out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{slug(task)}-{slug(cfg.victim or 'default')}.json", result)
+    _write(path, result)
 
 
 def _write(path: Path, result: dict[str, Any]) -> None:
@@ -150,6 +157,8 @@ def _evaluate_adversary(path: Path, episodes: Optional[int], envs: Optional[int]
         raise ImapError(f"{path} holds no adversary.pt (is the run finished? `imap-rl attack --resume {path}`)")
     adv = load_adversary(file)
     cfg = AttackConfig.from_dict(adv.meta["config"])
+    target = out or file.parent / f"evaluation-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    check_writable(target, "--out")
     cfg.validate()
     if episodes is None and cfg.eval_episodes == 0:  # the run skipped its evaluation: nothing to replay
         episodes = EvaluateConfig.episodes
@@ -158,8 +167,7 @@ def _evaluate_adversary(path: Path, episodes: Optional[int], envs: Optional[int]
                                     progress=_episode_bars(bar, "evaluate"), attacks=attacks)
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}", result["results"], clean))
-    run_path = file.parent
-    _write(out or run_path / f"evaluation-{time.strftime('%Y%m%d-%H%M%S')}.json", result)
+    _write(target, result)
 
 
 def _results_table(title: str, results: dict[str, Any], clean: float | None = None) -> Table:

@@ -55,3 +55,18 @@ def first_non_finite(obj: Any, where: str = "") -> str | None:
         if found:
             return found
     return None
+
+
+def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
+    """Before any work: ``path`` can be written (its nearest existing ancestor is a writable folder) and
+    is not a folder (or, with ``folder``, not a file) — so a command never fails after its work is done."""
+    from .errors import ImapError
+
+    path = Path(path)
+    if path.exists() and path.is_dir() != folder:
+        raise ImapError(f"{what} {path} is {'a file' if folder else 'a folder'}, not {'a folder' if folder else 'a file'}")
+    parent = path if folder and path.exists() else path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ImapError(f"{what} {path}: {parent} is not a writable folder")

@@ -32,7 +32,13 @@ class CallableVictim:
         if self.normalizer is None:
             self.normalizer = ObsNormalizer.identity(self.obs_dim)
         self.obs_clip = self.normalizer.clip
-        probe = self.act(np.zeros((2, self.obs_dim), np.float32))
+        try:
+            probe = self.act(np.zeros((2, self.obs_dim), np.float32))
+        except Exception as exc:  # noqa: BLE001 — the user's module or function failed on the task's input
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
+            first = lines[-1] if "interpreter" in lines[0] else lines[0]  # TorchScript puts the cause last
+            raise ImapError(f"{self.description} fails on a batch of 2 observations of size {self.obs_dim} "
+                            f"(does it fit this task?): {type(exc).__name__}: {first}") from None
         if probe.shape != (2, self.act_dim):
             raise ImapError(f"{self.description}: for a batch of 2 observations of size {self.obs_dim} it "
                             f"returned shape {probe.shape}, expected (2, {self.act_dim})")
