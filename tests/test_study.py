@@ -241,3 +241,13 @@ def test_report_never_averages_runs_with_different_settings(tmp_path):
     report([tmp_path / "raw", tmp_path / "per"], tmp_path / "r", videos=False, plots=False)
     attacks = {r["attack"] for r in json.loads((tmp_path / "r" / "table.json").read_text())["rows"]}
     assert attacks == {"none", "random", "pc [advantage_units=raw]", "pc [advantage_units=per-stream]"}
+
+
+def test_a_cell_folder_with_other_settings_is_refused(tmp_path):
+    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]"))
+    run_study(spec, tmp_path / "study", backend="local")
+    changed = tmp_path / "changed.toml"
+    changed.write_text(spec_text(attacks='["sa-rl"]', seeds="[0]", options=TINY_OPTIONS.replace(
+        "eval_episodes = 3", "eval_episodes = 4")))
+    with pytest.raises(ImapError, match="other settings \\(eval_episodes: 3 in the folder, 4 in the spec\\)"):
+        run_study(StudySpec.from_toml(changed), tmp_path / "study", backend="local")

@@ -296,6 +296,8 @@ def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
             raise ImapError(f"{marker} is unreadable ({exc}); is {study_dir} a study folder?") from exc
         if old.get("name") != spec.name:
             raise ImapError(f"{study_dir} holds study '{old.get('name')}', not '{spec.name}'; choose another --dir")
+    for cell in cells:  # a cell folder from an earlier sweep must hold the same attack
+        _same_cell_config(cell, study_dir / "runs" / cell.name)
     seen: set[tuple[str, str | None]] = set()
     for cell in cells:
         key = (cell.config.task_name, cell.config.victim_name)
@@ -314,6 +316,26 @@ def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
     except OSError as exc:
         raise ImapError(f"cannot write the study folder {study_dir}: {exc}") from exc
     return cells
+
+
+def _same_cell_config(cell: Cell, run_dir: Path) -> None:
+    import json
+
+    from .trainer import AttackConfig
+
+    path = run_dir / "config.json"
+    if not path.exists():
+        return
+    try:
+        old = AttackConfig.from_dict(json.loads(path.read_text())["config"]).to_dict()
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ImapError(f"cell {cell.name}: {path} is unreadable ({exc}); move the folder aside") from None
+    new = cell.config.to_dict()
+    diff = [k for k in new if old.get(k) != new[k]]
+    if diff:
+        k = diff[0]
+        raise ImapError(f"cell {cell.name} exists in {run_dir.parent} with other settings ({k}: {old.get(k)!r} in the "
+                        f"folder, {new[k]!r} in the spec); use another --dir or move the cell aside")
 
 
 def run_study(spec: StudySpec, study_dir: Path | str, *, backend: str = "ray", address: str | None = None,
