@@ -130,7 +130,7 @@ def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
         if (p / "config.json").is_file():
             visit(p)
             continue
-        inner = p / "runs" if (p / "study.json").is_file() else p
+        inner = p / "runs" if (p / "study.json").is_file() or (p / "runs").is_dir() else p
         found = sorted(d for d in inner.iterdir() if (d / "config.json").is_file()) if inner.is_dir() else []
         if not found:
             raise ImapError(f"{p} holds no attack runs (expected a study folder, a run directory, or a folder of them)")
