@@ -92,16 +92,15 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
             if run.evaluation_path.exists():  # already finished: nothing to train or evaluate
                 return _result(run, cfg, json.loads(run.evaluation_path.read_text()))
             state = run.load_checkpoint()
-            if state is None and run.metrics_path.exists() and run.read_metrics() and \
-                    (run.path / "checkpoint.json").exists():
+            if state is None and run.checkpoint_info_path.exists():
                 raise ImapError(f"--resume: {run.checkpoint_path} is missing but the run has checkpointed before; "
                                 "refusing to restart it from zero (move the run aside to start afresh)")
+            if state is not None and int(state["update"]) > 0 and not run.metrics_path.exists():
+                raise ImapError(f"--resume: {run.metrics_path} is missing ({state['update']} updates of metrics "
+                                "would be lost); restore it, or move the run aside to start afresh")
             threat = build_training_threat(cfg)
             try:
-                _same_files(header, threat.victim, run)
-                if state is not None and int(state["update"]) > 0 and not run.metrics_path.exists():
-                    raise ImapError(f"--resume: {run.metrics_path} is missing ({state['update']} updates of metrics "
-                                    "would be lost); restore it, or move the run aside to start afresh")
+                _same_files(header, threat.victim)
             except BaseException:
                 threat.close()
                 raise
@@ -124,7 +123,7 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
         return _train_and_evaluate(run, cfg, threat, None, on_update, eval_progress, on_start)
 
 
-def _same_files(header: dict[str, Any], victim: Any, run: RunDir) -> None:
+def _same_files(header: dict[str, Any], victim: Any) -> None:
     """Refuse to resume against a victim whose files changed since the run started."""
     recorded = header.get("files") or {}
     now = dict(getattr(victim, "files", {}))

@@ -254,6 +254,7 @@ def attack(
             state["name"] = f"{c.method}/{c.schedule} vs {c.victim or c.task}"
             err_console.print(f"training {state['name']}: {c.updates * c.steps_per_update:,} steps")
             state["tid"] = bar.add_task("starting", total=c.updates * c.steps_per_update, completed=step)
+            state["step0"], state["t0"] = step, time.monotonic()  # for the log lines' rate and ETA
 
         def on_update(row: dict[str, float], c: AttackConfig) -> None:
             recent = row["victim_return_recent"]
@@ -263,8 +264,7 @@ def attack(
                 bar.update(state["tid"], completed=row["step"], description=f"{score} · τ {row['tau']:.2f}")
                 return
             total = c.updates * c.steps_per_update  # not a terminal: one log line per update
-            rate = (row["step"] - state.setdefault("step0", row["step"] - c.steps_per_update)) / \
-                max(time.monotonic() - state.setdefault("t0", time.monotonic() - row["time_s"] / max(row["update"], 1)), 1e-9)
+            rate = (row["step"] - state["step0"]) / max(time.monotonic() - state["t0"], 1e-9)
             eta = (total - row["step"]) / rate if rate > 0 else float("nan")
             print(f"update {row['update']:.0f} · step {row['step']:.0f}/{total} · {score} · τ {row['tau']:.3f} · "
                   f"{row['fps']:.0f} steps/s · ETA {_hms(eta) if eta == eta else '?'}", file=sys.stderr, flush=True)
@@ -345,7 +345,7 @@ def sweep(
             console.print(c.name, highlight=False)
         console.print(f"{len(cells)} cells")
         return
-    show = _study_progress()
+    show = _StudyProgress()
     try:
         result = run_study(study, dir, backend=backend, address=address, cpus_per_cell=cpus_per_cell,
                            parallel=parallel, progress=show)
@@ -364,7 +364,7 @@ def sweep(
                         "are kept: fix the cause and run the same command again")
 
 
-class _study_progress:
+class _StudyProgress:
     """The sweep's live view: a panel on a terminal, one line per change (and every 60 s) elsewhere."""
 
     def __init__(self) -> None:

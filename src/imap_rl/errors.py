@@ -24,3 +24,18 @@ def check_range(flag: str, value: float, low: float | None = None, high: float |
         raise ImapError(f"{flag} must be {'>' if low_open else '≥'} {low:g}, got {value:g}")
     if high is not None and value > high:
         raise ImapError(f"{flag} must be ≤ {high:g}, got {value:g}")
+
+
+def check_field_types(cfg: object, skip: tuple[str, ...] = ()) -> None:
+    """Each dataclass field of ``cfg`` whose default is a bool or a string holds one (fields in ``skip``
+    take other values too and are checked by their owner)."""
+    import dataclasses
+
+    for f in dataclasses.fields(cfg):  # type: ignore[arg-type]
+        if f.name in skip:
+            continue
+        value, flag = getattr(cfg, f.name), "--" + f.name.replace("_", "-")
+        if isinstance(f.default, bool) and not isinstance(value, bool):
+            raise ImapError(f"{flag} must be true or false, got {value!r}")
+        if isinstance(f.default, str) and not isinstance(value, str):
+            raise ImapError(f"{flag} must be a name, got {value!r}")

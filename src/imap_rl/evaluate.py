@@ -20,7 +20,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from . import __version__
-from .errors import ImapError, check_range
+from .errors import ImapError, check_field_types, check_range
 from .tasks import resolve_task
 from .threats import Norm, SlotThreat, random_direction
 
@@ -63,16 +63,9 @@ class EvaluateConfig:
         check_range("--episodes", self.episodes, 1, integer=True)
         check_range("--envs", self.envs, 1, integer=True)
         check_range("--sim-threads", self.sim_threads, 1, integer=True)
-        if not isinstance(self.task, str) or not isinstance(self.norm, str) or not isinstance(self.deterministic, bool):
-            raise ImapError("task and norm must be names and deterministic true or false")
+        check_field_types(self)
         if self.victim is not None and not isinstance(self.victim, str):
             raise ImapError(f"victim must be a victim spec, got {self.victim!r}")
-        if self.episodes < 1:
-            raise ImapError(f"--episodes must be ≥ 1, got {self.episodes}")
-        if self.envs < 1:
-            raise ImapError(f"--envs must be ≥ 1, got {self.envs}")
-        if self.sim_threads < 1:
-            raise ImapError(f"--sim-threads must be ≥ 1, got {self.sim_threads}")
         if self.eps is not None:
             check_range("--eps", self.eps, 0, 10.0, low_open=True)
         check_range("--seed", self.seed, 0, integer=True)

@@ -45,6 +45,8 @@ class RunDir:
     config_path = property(lambda self: self.path / "config.json")
     metrics_path = property(lambda self: self.path / "metrics.csv")
     checkpoint_path = property(lambda self: self.path / "checkpoint.pt")
+    checkpoint_info_path = property(lambda self: self.path / "checkpoint.json")
+    """Written beside every checkpoint: a resume then knows a checkpoint existed."""
     adversary_path = property(lambda self: self.path / "adversary.pt")
     evaluation_path = property(lambda self: self.path / "evaluation.json")
     tb_path = property(lambda self: self.path / "tb")
@@ -123,7 +125,7 @@ class RunDir:
         torch.save({"format": CHECKPOINT_FORMAT, "version": VERSION, "state": state}, buf)
         atomic_write_bytes(self.checkpoint_path, buf.getvalue())
         # beside it, what a resume must find: a checkpoint that vanishes is then reported, not restarted from zero
-        atomic_write_json(self.path / "checkpoint.json", {"update": int(state.get("update", 0)),
+        atomic_write_json(self.checkpoint_info_path, {"update": int(state.get("update", 0)),
                                                           "step": int(state.get("step", 0))})
 
     def load_checkpoint(self) -> dict[str, Any] | None:

@@ -21,7 +21,7 @@ from .adversary import Adversary
 from .bonuses import METHODS, SCORED_STATES, BonusBatch, BonusConfig, IntrinsicBonus
 from .bonuses.knn import LISTS as PC_LISTS
 from .critics import Critics
-from .errors import ImapError, check_range
+from .errors import ImapError, check_field_types, check_range
 from .evaluate import SIM_BACKENDS, make_threat
 from .ppo import (
     GaussianPolicy,
@@ -128,7 +128,11 @@ class AttackConfig:
             f"{OBJECT}{getattr(self.victim, 'description', type(self.victim).__name__)}"
 
     def validate(self) -> None:
-        _check_types(self, task=(str, Task), victim=(str, type(None), object))
+        if not isinstance(self.task, (str, Task)):
+            raise ImapError(f"task must be a task name or a Task, got {self.task!r}")
+        if self.victim is not None and not isinstance(self.victim, str) and not hasattr(self.victim, "act"):
+            raise ImapError(f"victim must be a victim spec or a Victim object, got {self.victim!r}")
+        check_field_types(self, skip=("task",))
         for what, name in (("task", self.task_name), ("victim", self.victim_name)):
             if name is not None and name.startswith(OBJECT):
                 if isinstance(getattr(self, what), str):
@@ -211,25 +215,6 @@ class AttackConfig:
         ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
         bonus = BonusConfig(**{"scored_state": "next", **d.pop("bonus", {})})  # older runs scored s_{t+1}
         return cls(**d, ppo=ppo, bonus=bonus)
-
-
-def _check_types(cfg: Any, **allowed: tuple[type, ...]) -> None:
-    """Each field holds a value of its declared kind (a string where the default is one, a bool for
-    flags); ``allowed`` widens it for fields that also take objects."""
-    import dataclasses
-
-    for f in dataclasses.fields(cfg):
-        value, default = getattr(cfg, f.name), f.default
-        kinds = allowed.get(f.name)
-        if kinds is not None:
-            if f.name == "victim" and value is not None and not isinstance(value, str) and not hasattr(value, "act"):
-                raise ImapError(f"victim must be a victim spec or a Victim object, got {value!r}")
-            if f.name != "victim" and not isinstance(value, kinds):
-                raise ImapError(f"{f.name} must be a name or a {kinds[-1].__name__}, got {value!r}")
-        elif isinstance(default, bool) and not isinstance(value, bool):
-            raise ImapError(f"--{f.name.replace('_', '-')} must be true or false, got {value!r}")
-        elif isinstance(default, str) and not isinstance(value, str):
-            raise ImapError(f"--{f.name.replace('_', '-')} must be a name, got {value!r}")
 
 
 BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
@@ -362,13 +347,14 @@ class Trainer:
             with torch.no_grad():
                 mean, log_std = self.actor(obs)
         obs_rms, victim_rms = batch.get("pc_rms") or (self.obs_rms, self.victim_rms)
-        victim_next = self._normalize(victim_rms, flat(batch["vnext"]))
         if batch.get("streamed"):  # PC has the states already (fed while collecting)
-            states = victim_states = None
-        elif self.cfg.bonus.scored_state == "current":  # s_t as the policy saw it (normalised when collected)
-            states, victim_states = flat(batch["obs"]), self._normalize(victim_rms, flat(batch["vnow"]))
+            states = victim_states = victim_next = None
         else:
-            states, victim_states = self._normalize(obs_rms, flat(batch["next"])), victim_next
+            victim_next = self._normalize(victim_rms, flat(batch["vnext"]))
+            if self.cfg.bonus.scored_state == "current":  # s_t as the policy saw it (normalised when collected)
+                states, victim_states = flat(batch["obs"]), self._normalize(victim_rms, flat(batch["vnow"]))
+            else:
+                states, victim_states = self._normalize(obs_rms, flat(batch["next"])), victim_next
         b = BonusBatch(obs=obs, states=states, victim_states=victim_states, victim_next=victim_next,
                        victim_start=self._normalize(self.victim_rms, flat(batch["vstart"])), mean=mean, log_std=log_std)
         return self.bonus(b).reshape(T, n)

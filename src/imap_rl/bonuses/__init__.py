@@ -48,18 +48,13 @@ class BonusConfig:
 
 
     def validate(self) -> None:
-        from ..errors import ImapError, check_range
+        from ..errors import check_field_types, check_range
 
         check_range("--k", self.k, 1, integer=True)
         check_range("--sc-recent", self.sc_recent, 1, integer=True)
         check_range("--pc-capacity", self.pc_capacity, 1, integer=True)
         check_range("--xi", self.xi, 0, 1)
-        for name in ("pc_background",):
-            if not isinstance(getattr(self, name), bool):
-                raise ImapError(f"--{name.replace('_', '-')} must be true or false")
-        for name in ("scored_state", "pc_lists"):
-            if not isinstance(getattr(self, name), str):
-                raise ImapError(f"--{name.replace('_', '-')} must be a name, got {getattr(self, name)!r}")
+        check_field_types(self)
 
 
 @dataclass
