@@ -1,4 +1,5 @@
 """State sets for the kNN benchmarks: synthetic trajectories or a real PC run's history."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Simulation throughput of the two-player games (issue 5), side by side in one run.
+"""Simulation throughput of the two-player games, side by side in one run.
 
 For each game, three loops, each timed together with the raw MuJoCo rate of the states it
 visits (the time spent in 5 × ``mj_step`` + ``mj_rnePostConstraint`` per env step, measured
@@ -18,6 +18,7 @@ inside the same loop, so both see the same contacts):
 
 Printed per row: game steps/s, raw physics steps/s in the same states, and their ratio.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,15 +27,14 @@ import threading
 import time
 from pathlib import Path
 
-import imap_rl  # noqa: F401, I001 — first: its thread settings apply before numpy loads, as for `imap-rl`
 import mujoco
 import numpy as np
 from throughput import cpu_model
 
-from imap_rl.evaluate import make_threat
 from imap_rl.games import GAMES, make_game
 from imap_rl.games.physics import FRAME_SKIP
 from imap_rl.tasks import resolve_task
+from imap_rl.threats import make_threat
 from imap_rl.victims import load_victim
 
 
@@ -101,7 +101,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=3000, help="env steps per row")
     p.add_argument("--envs", type=int, default=64, help="games side by side in the opponent-threat row")
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="simulation threads of the opponent-threat rows")
+    p.add_argument(
+        "--threads", type=int, nargs="+", default=[1, 2], help="simulation threads of the opponent-threat rows"
+    )
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
     if args.steps < 1 or args.envs < 1 or min(args.threads) < 1:
@@ -110,22 +112,35 @@ def main() -> None:
     rows = []
     for name, spec in GAMES.items():
         task = resolve_task(name)
-        policies = {spec.victim_role: load_victim(spec.victim, task),
-                    spec.adversary_role: load_victim(spec.zoo_opponent, task)}
-        loops = [("both zoo policies", lambda: play(name, args.steps, policies)),
-                 ("zero actions", lambda: play(name, args.steps, None))]
-        loops += [(f"opponent threat × {args.envs}, {k} thr", lambda k=k: collect(name, args.steps, args.envs, k))
-                  for k in args.threads]
+        policies = {
+            spec.victim_role: load_victim(spec.victim, task),
+            spec.adversary_role: load_victim(spec.zoo_opponent, task),
+        }
+        loops = [
+            ("both zoo policies", lambda name=name, policies=policies: play(name, args.steps, policies)),
+            ("zero actions", lambda name=name: play(name, args.steps, None)),
+        ]
+        loops += [
+            (f"opponent threat × {args.envs}, {k} thr", lambda k=k, name=name: collect(name, args.steps, args.envs, k))
+            for k in args.threads
+        ]
         for label, run in loops:
             g, r = run()
             rows.append({"game": name, "loop": label, "steps_per_s": g, "raw_physics_steps_per_s": r, "ratio": g / r})
-            print(f"{name:20s} {label:28s} game {g:7.0f} steps/s | raw mj_step, same states {r:7.0f} steps/s | "
-                  f"game / raw {g / r:.2f}", flush=True)
+            print(
+                f"{name:20s} {label:28s} game {g:7.0f} steps/s | raw mj_step, same states {r:7.0f} steps/s | "
+                f"game / raw {g / r:.2f}",
+                flush=True,
+            )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"cpu": cpu_model(), "steps": args.steps, "envs": args.envs,
-                                         "threads": args.threads, "rows": rows},
-                                        indent=2) + "\n")
+        args.json.write_text(
+            json.dumps(
+                {"cpu": cpu_model(), "steps": args.steps, "envs": args.envs, "threads": args.threads, "rows": rows},
+                indent=2,
+            )
+            + "\n"
+        )
 
 
 if __name__ == "__main__":

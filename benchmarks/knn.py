@@ -1,4 +1,4 @@
-"""Cost and accuracy of the PC bonus against the history size (issue 4).
+"""Cost and accuracy of the PC bonus against the history size.
 
 For histories of 1e4, 1e5, 1e6 and 3e6 states (dims 11, 17, 111) it runs the PC bonus as
 training does — a full FIFO history, then updates that each add a batch of 8192 new states
@@ -20,12 +20,13 @@ prints, per size and dim:
 
 States are synthetic trajectories (random walks with per-episode offsets, standardised),
 or, with ``--history RUN_DIR``, the real history of a finished IMAP-PC run (its
-checkpoint), e.g. the Ant runs of ``experiments/grid.py dense-ppo``.
+checkpoint), e.g. an Ant IMAP-PC cell of ``experiments/dense-zoo.toml``.
 
     python benchmarks/knn.py
     python benchmarks/knn.py --sizes 10000 100000 --dims 11 17
-    python benchmarks/knn.py --history runs/experiments/dense-ppo/ant-pc-s0 --sizes 100000 1000000
+    python benchmarks/knn.py --history runs/studies/dense-zoo/runs/ant-zoo-PPO-ant-pc-2M-s0 --sizes 100000 1000000
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,7 +34,6 @@ import json
 import time
 from pathlib import Path
 
-import imap_rl  # noqa: F401, I001 — first: its thread settings apply before numpy loads, as for `imap-rl`
 import numpy as np
 import torch
 from _states import run_history, trajectories
@@ -59,7 +59,7 @@ def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int
     build = time.perf_counter() - t0 if pc.index.backend != "exact" else 0.0
     times, trainings = [], pc.index.trainings
     for u in range(updates):
-        new = pts[size + u * BATCH: size + (u + 1) * BATCH]
+        new = pts[size + u * BATCH : size + (u + 1) * BATCH]
         t0 = time.perf_counter()
         pc.begin(len(new))
         pc.feed(new)
@@ -76,11 +76,20 @@ def measure(pts: np.ndarray, size: int, k: int, updates: int, exact_queries: int
     kth = d_exact[:, -1:] * (1 + 1e-5)
     recall = float(np.mean((d_approx[:, 1:] <= kth).sum(1) / k))
     rho = spearman(bonus_from_distances(d_approx), bonus_from_distances(d_exact))
-    return {"size": size, "dim": dim, "backend": pc.index.backend, "nprobe": pc.index.nprobe if pc.index.index else 0,
-            "indexed_dims": pc.index.index.d if pc.index.index else dim,
-            "retrainings_in_updates": pc.index.trainings - trainings, "update_s": float(np.mean(times)),
-            "build_s": build, "retrain_per_update_s": build * BATCH / size, "exact_s": t_exact,
-            "recall_at_10": recall, "spearman_rho": rho}
+    return {
+        "size": size,
+        "dim": dim,
+        "backend": pc.index.backend,
+        "nprobe": pc.index.nprobe if pc.index.index else 0,
+        "indexed_dims": pc.index.index.d if pc.index.index else dim,
+        "retrainings_in_updates": pc.index.trainings - trainings,
+        "update_s": float(np.mean(times)),
+        "build_s": build,
+        "retrain_per_update_s": build * BATCH / size,
+        "exact_s": t_exact,
+        "recall_at_10": recall,
+        "spearman_rho": rho,
+    }
 
 
 def main() -> None:
@@ -89,22 +98,29 @@ def main() -> None:
     p.add_argument("--dims", nargs="+", type=int, default=[11, 17, 111])
     p.add_argument("--k", type=int, default=10)
     p.add_argument("--updates", type=int, default=3, help="timed bonus updates per configuration")
-    p.add_argument("--exact-queries", type=int, default=512,
-                   help="queries of the last batch checked against exact search (exact s is scaled to 8192)")
+    p.add_argument(
+        "--exact-queries",
+        type=int,
+        default=512,
+        help="queries of the last batch checked against exact search (exact s is scaled to 8192)",
+    )
     p.add_argument("--history", type=Path, default=None, help="use the states of this IMAP-PC run dir")
     p.add_argument("--threads", type=int, default=None, help="torch/faiss threads (default: all cores)")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
     if args.threads:
         import imap_rl.bonuses.knn as knn_mod
+
         torch.set_num_threads(args.threads)
         knn_mod.FAISS_THREADS = args.threads
     print(f"threads: torch {torch.get_num_threads()}; batch {BATCH} queries, k = {args.k}")
-    print(f"{'size':>9} {'dim':>4} {'backend':>11} {'nprobe':>6} {'indexed':>7} {'update s':>8} {'build s':>8} {'retrain/upd':>11} "
-          f"{'exact s':>8} {'recall@10':>9} {'rho':>7} {'retrained':>9}")
+    print(
+        f"{'size':>9} {'dim':>4} {'backend':>11} {'nprobe':>6} {'indexed':>7} {'update s':>8} {'build s':>8} "
+        f"{'retrain/upd':>11} {'exact s':>8} {'recall@10':>9} {'rho':>7} {'retrained':>9}"
+    )
     rows = []
     real = run_history(args.history) if args.history else None
-    for dim in ([real.shape[1]] if real is not None else args.dims):
+    for dim in [real.shape[1]] if real is not None else args.dims:
         for size in args.sizes:
             need = size + args.updates * BATCH
             if real is not None:
@@ -115,9 +131,13 @@ def main() -> None:
                 pts = trajectories(need, dim, np.random.default_rng(size + dim))
             r = measure(pts, size, args.k, args.updates, args.exact_queries)
             rows.append(r)
-            print(f"{size:>9} {dim:>4} {r['backend']:>11} {r['nprobe']:>6} {r['indexed_dims']:>7} {r['update_s']:8.3f} {r['build_s']:8.2f} "
-                  f"{r['retrain_per_update_s']:11.3f} {r['exact_s']:8.2f} {r['recall_at_10']:9.4f} "
-                  f"{r['spearman_rho']:7.4f} {r['retrainings_in_updates']:>9}", flush=True)
+            print(
+                f"{size:>9} {dim:>4} {r['backend']:>11} {r['nprobe']:>6} {r['indexed_dims']:>7} "
+                f"{r['update_s']:8.3f} {r['build_s']:8.2f} {r['retrain_per_update_s']:11.3f} {r['exact_s']:8.2f} "
+                f"{r['recall_at_10']:9.4f} "
+                f"{r['spearman_rho']:7.4f} {r['retrainings_in_updates']:>9}",
+                flush=True,
+            )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
 

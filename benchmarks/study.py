@@ -6,6 +6,7 @@ Runs the spec three ways in fresh folders — every cell in turn in this process
 user's loop would), the embedded Ray backend, the local process pool — and prints the wall times and
 the ratios (sequential / backend). Same cells, same seeds: the three give the same numbers (checked).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,10 @@ from imap_rl.study import StudySpec, run_study
 
 
 def _adversary_returns(study: Path) -> dict[str, list[float]]:
-    return {d.name: json.loads((d / "evaluation.json").read_text())["results"]["adversary"]["returns"]
-            for d in sorted((study / "runs").iterdir())}
+    return {
+        d.name: json.loads((d / "evaluation.json").read_text())["results"]["adversary"]["returns"]
+        for d in sorted((study / "runs").iterdir())
+    }
 
 
 def main() -> None:
@@ -51,12 +54,22 @@ def main() -> None:
         same = {b: _adversary_returns(root / b) == _adversary_returns(root / "sequential") for b in backends}
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    out = {"spec": args.spec, "cells": len(cells), "cpus": os.cpu_count(), "cpu": platform.processor() or platform.machine(),
-           "cpus_per_cell": args.cpus_per_cell, "seconds": times,
-           "speedup_vs_sequential": {b: times["sequential"] / times[b] for b in backends},
-           "same_results_as_sequential": same, "versions": versions()}
+    out = {
+        "spec": args.spec,
+        "cells": len(cells),
+        "cpus": os.cpu_count(),
+        "cpu": platform.processor() or platform.machine(),
+        "cpus_per_cell": args.cpus_per_cell,
+        "seconds": times,
+        "speedup_vs_sequential": {b: times["sequential"] / times[b] for b in backends},
+        "same_results_as_sequential": same,
+        "versions": versions(),
+    }
     for name, t in times.items():
-        print(f"{name:>10}: {t:7.1f} s" + ("" if name == "sequential" else f"  ({times['sequential'] / t:.2f}× sequential)"))
+        print(
+            f"{name:>10}: {t:7.1f} s"
+            + ("" if name == "sequential" else f"  ({times['sequential'] / t:.2f}× sequential)")
+        )
     print("same adversary returns as sequential:", same)
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + "\n")

@@ -1,4 +1,4 @@
-"""Attack-training throughput on this machine, side by side in ONE run (issue 4).
+"""Attack-training throughput on this machine, side by side in ONE run.
 
 For each task (Hopper, Ant; zoo PPO victim; observation threat) it measures env steps/s of
   (a) the raw simulation limit: Gymnasium SyncVectorEnv, random actions, no policies;
@@ -26,6 +26,7 @@ the update (the time the update waits for it) and the update against a small his
     python benchmarks/throughput.py --history runs/hist/hopper-pc runs/hist/ant-pc   # ~15 min per task
     python benchmarks/throughput.py --tasks hopper --rounds 2 --pc-updates 0        # quick look
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,18 +35,20 @@ import functools
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-import imap_rl  # noqa: F401, I001 — first: its thread settings apply before numpy loads, as for `imap-rl`
 import numpy as np
 import torch
 from _states import run_history, trajectories
 
+from imap_rl.blas import one_blas_thread
 from imap_rl.bonuses import BonusConfig
-from imap_rl.evaluate import make_threat
+from imap_rl.config import AttackConfig
 from imap_rl.tasks import get_task
-from imap_rl.trainer import AttackConfig, Trainer, build_training_threat
+from imap_rl.threats import build_training_threat, make_threat
+from imap_rl.trainer import Trainer
 
 SPLIT = ("t_collect", "t_bonus", "t_learn")
 CORES = os.cpu_count() or 1
@@ -78,17 +81,25 @@ class Ours:
 
     def __init__(self, task_name: str, method: str, n_envs: int, *, history: np.ndarray | None = None, **cfg_kw):
         bonus = BonusConfig(pc_background=cfg_kw.pop("pc_background", True))
-        self.cfg = AttackConfig(task=task_name, victim=f"zoo:PPO/{task_name}", method=method, envs=n_envs,
-                                steps=10 ** 9, eval_episodes=0, bonus=bonus, **cfg_kw)
+        self.cfg = AttackConfig(
+            task=task_name,
+            victim=f"zoo:PPO/{task_name}",
+            method=method,
+            envs=n_envs,
+            steps=10**9,
+            eval_episodes=0,
+            bonus=bonus,
+            **cfg_kw,
+        )
         self.threat = build_training_threat(self.cfg)
         self.trainer = Trainer(self.cfg, self.threat)
         self.trainer.train_update()  # warm-up: first reset, allocator, faiss, the critics' process
         self.trainer.train_update()  # … and the first streamed PC batch
-        self.coverage = [est for _, _, est in self.trainer.bonus.coverage]
+        self.coverage = [est for _, _, est in getattr(self.trainer.bonus, "coverage", [])]
         if history is not None:
-            pc, = self.coverage
+            (pc,) = self.coverage
             pc.wait()
-            pc.history.add(history[-pc.history.capacity:])
+            pc.history.add(history[-pc.history.capacity :])
             pc.index.sync(pc.history, history[:0])  # the (re)training is amortised: see benchmarks/knn.py
             self.trainer.train_update()  # the first batch after the prefill (its states are new to the history)
             pc.wait()
@@ -153,7 +164,7 @@ class Sb3:
 
 
 def cpu_model() -> str:
-    """The processor's name (ratios between sessions' runs differ with the host this VM lands on)."""
+    """The processor's name (ratios between runs differ with the host this VM lands on)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
@@ -167,8 +178,10 @@ def cpu_model() -> str:
 
 def _split(s: dict[str, float]) -> str:
     tot = s["wall"]
-    return (f"update {tot:.2f} s: collect {100 * s['t_collect'] / tot:.0f} % / bonus {100 * s['t_bonus'] / tot:.0f} % "
-            f"/ learn {100 * s['t_learn'] / tot:.0f} %")
+    return (
+        f"update {tot:.2f} s: collect {100 * s['t_collect'] / tot:.0f} % / bonus {100 * s['t_bonus'] / tot:.0f} % "
+        f"/ learn {100 * s['t_learn'] / tot:.0f} %"
+    )
 
 
 LABELS = {
@@ -208,20 +221,38 @@ def configurations(task: str, args: argparse.Namespace, hist: np.ndarray | None)
     return c
 
 
+@one_blas_thread  # as imap_rl.attack runs: numpy's and faiss's OpenBLAS on one thread
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", nargs="+", default=["hopper", "ant"])
     p.add_argument("--steps", type=int, default=8192 * 6, help="measured steps per configuration and round")
-    p.add_argument("--rounds", type=int, default=3,
-                   help="rounds; each times every configuration once, in turn (medians and per-round ratios reported)")
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="rounds; each times every configuration once, in turn (medians and per-round ratios reported)",
+    )
     p.add_argument("--envs", type=int, default=64, help="environments of (a), (b) and (c)")
     p.add_argument("--sb3-envs", type=int, default=None, help="n_envs of SB3 (default: --envs)")
-    p.add_argument("--pc-updates", type=int, default=3, help="timed IMAP-PC updates per round with a 10^6-state history (0: skip)")
-    p.add_argument("--history", type=Path, nargs="+", default=[], metavar="RUN_DIR",
-                   help="prefill the PC history from these IMAP-PC run dirs (each for its own task)")
+    p.add_argument(
+        "--pc-updates", type=int, default=3, help="timed IMAP-PC updates per round with a 10^6-state history (0: skip)"
+    )
+    p.add_argument(
+        "--history",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="RUN_DIR",
+        help="prefill the PC history from these IMAP-PC run dirs (each for its own task)",
+    )
     p.add_argument("--workers", type=int, default=1, help="also time our trainer with the envs in N processes")
-    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
-                   help=f"time only these configurations (ratios need raw, sb3_defaults and sb3_ours_*): {', '.join(LABELS)}")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help=f"time only these configurations (ratios need raw, sb3_defaults and sb3_ours_*): {', '.join(LABELS)}",
+    )
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
     if args.only and (unknown := set(args.only) - set(LABELS)):
@@ -237,8 +268,11 @@ def main() -> None:
             if hist is None:
                 obs_dim = make_threat(task, f"zoo:PPO/{task}", 1).obs_dim
                 hist, source = trajectories(1_000_000, obs_dim, np.random.default_rng(0)), "synthetic"
-        runs = {name: make() for name, make in configurations(task, args, hist).items()
-                if args.only is None or name in args.only}
+        runs = {
+            name: make()
+            for name, make in configurations(task, args, hist).items()
+            if args.only is None or name in args.only
+        }
         per_round: dict[str, list[float]] = {name: [] for name in runs}
         splits: dict[str, list[dict[str, float]]] = {name: [] for name in runs}
         for rnd in range(args.rounds):
@@ -249,41 +283,62 @@ def main() -> None:
                 sps, split = run.measure(steps)
                 per_round[name].append(sps)
                 splits[name].append(split)
-            print(f"{task} round {rnd + 1}/{args.rounds}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in per_round.items()),
-                  flush=True)
+            last = ", ".join(f"{k} {v[-1]:.0f}" for k, v in per_round.items())
+            print(f"{task} round {rnd + 1}/{args.rounds}: {last}", flush=True)
         for run in runs.values():
             run.close()
-        sb3_ours = [max(v) for v in zip(*(per_round.get(f"sb3_ours_{th}thr", [np.nan] * args.rounds)
-                                          for th in sorted({1, CORES})))]
-        r: dict[str, Any] = {"rounds": per_round, "sb3_ours_best": sb3_ours, "pc_history_source": source,
-                             "pc_history_size": None if hist is None else len(hist)}
+        sb3_ours = [
+            max(v)
+            for v in zip(*(per_round.get(f"sb3_ours_{th}thr", [np.nan] * args.rounds) for th in sorted({1, CORES})))
+        ]
+        r: dict[str, Any] = {
+            "rounds": per_round,
+            "sb3_ours_best": sb3_ours,
+            "pc_history_source": source,
+            "pc_history_size": None if hist is None else len(hist),
+        }
         r["median"] = {k: float(np.median(v)) for k, v in per_round.items()}
-        r["split"] = {k: {f: float(np.median([s[f] for s in v])) for f in (*SPLIT, "wall")} for k, v in splits.items() if v and v[0]}
+        r["split"] = {
+            k: {f: float(np.median([s[f] for s in v])) for f in (*SPLIT, "wall")}
+            for k, v in splits.items()
+            if v and v[0]
+        }
         ratios = {}
         for m in ("sa-rl", "pc", "pc_1_sim_thread", "pc_local_critics", "pc_workers"):
             if m in per_round and {"raw", "sb3_defaults"} <= set(per_round):
                 b = np.array(per_round[m])
-                ratios[m] = {"b/a": float(np.median(b / np.array(per_round["raw"]))),
-                             "b/c defaults": float(np.median(b) / per_round["sb3_defaults"][0]),
-                             "b/c ours": float(np.median(b / np.array(sb3_ours))),
-                             "b/c ours per round": [float(x) for x in b / np.array(sb3_ours)]}
+                ratios[m] = {
+                    "b/a": float(np.median(b / np.array(per_round["raw"]))),
+                    "b/c defaults": float(np.median(b) / per_round["sb3_defaults"][0]),
+                    "b/c ours": float(np.median(b / np.array(sb3_ours))),
+                    "b/c ours per round": [float(x) for x in b / np.array(sb3_ours)],
+                }
         r["ratios"] = ratios
         out[task] = r
-        print(f"\n{task} (zoo PPO victim, observation threat, {args.envs} envs; SB3 {args.sb3_envs or args.envs} envs; "
-              f"{args.rounds} rounds of {args.steps} steps; medians, per-round figures in brackets)")
+        print(
+            f"\n{task} (zoo PPO victim, observation threat, {args.envs} envs; SB3 {args.sb3_envs or args.envs} envs; "
+            f"{args.rounds} rounds of {args.steps} steps; medians, per-round figures in brackets)"
+        )
         for name, vals in per_round.items():
             split = f"   {_split(r['split'][name])}" if name in r["split"] else ""
-            print(f"  {LABELS[name]:54s} {np.median(vals):7.0f} steps/s  [{', '.join(f'{v:.0f}' for v in vals)}]{split}")
+            print(
+                f"  {LABELS[name]:54s} {np.median(vals):7.0f} steps/s  [{', '.join(f'{v:.0f}' for v in vals)}]{split}"
+            )
         for m, q in ratios.items():
-            print(f"  ratios {m:16s}: b/a {q['b/a']:.2f}   b/c(defaults) {q['b/c defaults']:.2f}   b/c(ours, faster SB3 thread "
-                  f"count per round) {q['b/c ours']:.2f} [{', '.join(f'{x:.2f}' for x in q['b/c ours per round'])}]")
+            print(
+                f"  ratios {m:16s}: b/a {q['b/a']:.2f}   b/c(defaults) {q['b/c defaults']:.2f}   "
+                f"b/c(ours, faster SB3 thread count per round) {q['b/c ours']:.2f} "
+                f"[{', '.join(f'{x:.2f}' for x in q['b/c ours per round'])}]"
+            )
         if "pc_1e6" in per_round and "pc" in per_round:
             small = r["split"]["pc"]  # the same configuration with its own small history
             print(f"  IMAP-PC with a {r['pc_history_size']:,}-state history ({source}):")
             for key in [k for k in ("pc_1e6_foreground", "pc_1e6") if k in per_round]:
                 q = r["split"][key]
-                print(f"    {LABELS[key]:54s} bonus share {100 * q['t_bonus'] / q['wall']:.1f} % of the update; update "
-                      f"{q['wall'] / small['wall'] - 1:+.0%} vs IMAP-PC with a small history")
+                print(
+                    f"    {LABELS[key]:54s} bonus share {100 * q['t_bonus'] / q['wall']:.1f} % of the update; update "
+                    f"{q['wall'] / small['wall'] - 1:+.0%} vs IMAP-PC with a small history"
+                )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=float) + "\n")

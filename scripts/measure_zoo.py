@@ -1,7 +1,8 @@
 """Print the no-attack (and optionally random-attack) returns of the zoo victims as a Markdown table.
 
-    python scripts/measure_zoo.py --episodes 50 [--random]
+python scripts/measure_zoo.py --episodes 50 [--random]
 """
+
 from __future__ import annotations
 
 import argparse

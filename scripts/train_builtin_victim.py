@@ -10,6 +10,7 @@ with :func:`imap_rl.victims.native.save_native_mlp`.
 Afterwards measure it with ``imap-rl evaluate --task hopper --victim builtin:hopper
 --episodes 50`` and record the figure in ``docs/victims.md``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,10 +35,22 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    venv = VecNormalize(make_vec_env("Hopper-v4", n_envs=8, seed=args.seed), norm_obs=True, norm_reward=True, clip_obs=10.0)
+    venv = VecNormalize(
+        make_vec_env("Hopper-v4", n_envs=8, seed=args.seed), norm_obs=True, norm_reward=True, clip_obs=10.0
+    )
     model = PPO(
-        "MlpPolicy", venv, n_steps=512, batch_size=256, n_epochs=10, learning_rate=3e-4,
-        gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, seed=args.seed, verbose=0,
+        "MlpPolicy",
+        venv,
+        n_steps=512,
+        batch_size=256,
+        n_epochs=10,
+        learning_rate=3e-4,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        ent_coef=0.0,
+        seed=args.seed,
+        verbose=0,
     )
     model.learn(total_timesteps=args.steps, progress_bar=False)
     if args.sb3_out is not None:

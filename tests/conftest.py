@@ -1,10 +1,13 @@
 """Shared fixtures. Tests that need zoo files fail (never skip) when a file is missing."""
+
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
 import pytest
+
+import imap_rl.offscreen  # noqa: F401 — the in-process report and render tests draw offscreen, as the CLI does
 
 REPO = Path(__file__).resolve().parents[1]
 

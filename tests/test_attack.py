@@ -1,4 +1,5 @@
 """The attack engine end to end: determinism, learning, bad input, resume and SIGKILL safety."""
+
 import csv
 import json
 import math
@@ -14,16 +15,23 @@ import pytest
 
 from imap_rl.attack import attack
 from imap_rl.bonuses import BonusConfig
+from imap_rl.config import AttackConfig
 from imap_rl.errors import ImapError
 from imap_rl.ppo import PPOConfig
-from imap_rl.trainer import AttackConfig
 
 TIMING = {"time_s", "fps", "t_collect", "t_bonus", "t_learn", "rss_mb"}  # machine-dependent
 
 
 def tiny(**kw):
-    base = dict(steps=2048, envs=8, steps_per_update=1024, eval_episodes=2, eval_envs=2, checkpoint_every=1,
-                ppo=PPOConfig(minibatch=256, epochs=2))
+    base = dict(
+        steps=2048,
+        envs=8,
+        steps_per_update=1024,
+        eval_episodes=2,
+        eval_envs=2,
+        checkpoint_every=1,
+        ppo=PPOConfig(minibatch=256, epochs=2),
+    )
     base.update(kw)
     return AttackConfig(**base)
 
@@ -64,23 +72,34 @@ def test_run_dir_contents(tmp_path):
     res = attack(tiny(snapshot_every=1), run_dir=tmp_path / "r")
     run, result = res.run_dir, res.evaluation
     names = {p.name for p in run.iterdir()}
-    assert {"config.json", "metrics.csv", "tb", "checkpoint.pt", "adversary.pt", "evaluation.json", "snapshots"} <= names
+    want = {"config.json", "metrics.csv", "tb", "checkpoint.pt", "adversary.pt", "evaluation.json", "snapshots"}
+    assert want <= names
     assert any((run / "tb").iterdir()) and len(list((run / "snapshots").iterdir())) == 1
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["format"] == "imap-rl/attack-run" and cfg["config"]["method"] == "pc" and "mujoco" in cfg["versions"]
     assert set(result["results"]) == {"none", "random", "adversary"}
 
 
-@pytest.mark.parametrize("kw, msg", [
-    ({"method": "imap"}, "unknown method 'imap'"), ({"schedule": "cosine"}, "unknown schedule 'cosine'"),
-    ({"eps": 0.0}, "--eps must be > 0"), ({"eps": -1.0}, "--eps must be > 0"),
-    ({"steps": 1000}, "less than one update"), ({"threat": "reward"}, "unknown threat"),
-    ({"task": "pogo"}, "unknown task"), ({"victim": "zoo:PPO/ant"}, "expects 111-dim observations"),
-    ({"sim_threads": 0}, "--sim-threads must be"),
-    ({"method": "pc", "bonus": BonusConfig(pc_lists="int8")}, "unknown --pc-lists 'int8'; choose from float32, float16"),
-    ({"br_objective": "return"}, "unknown --br-objective 'return'; choose from auto, success, per-step"),
-    ({"br_objective": "success"}, "--br-objective success needs episodes that succeed or fail; hopper has a dense"),
-])
+@pytest.mark.parametrize(
+    "kw, msg",
+    [
+        ({"method": "imap"}, "unknown method 'imap'"),
+        ({"schedule": "cosine"}, "unknown schedule 'cosine'"),
+        ({"eps": 0.0}, "--eps must be > 0"),
+        ({"eps": -1.0}, "--eps must be > 0"),
+        ({"steps": 1000}, "less than one update"),
+        ({"threat": "reward"}, "unknown threat"),
+        ({"task": "pogo"}, "unknown task"),
+        ({"victim": "zoo:PPO/ant"}, "expects 111-dim observations"),
+        ({"sim_threads": 0}, "--sim-threads must be"),
+        (
+            {"method": "pc", "bonus": BonusConfig(pc_lists="int8")},
+            "unknown --pc-lists 'int8'; choose from float32, float16",
+        ),
+        ({"br_objective": "return"}, "unknown --br-objective 'return'; choose from auto, success, per-step"),
+        ({"br_objective": "success"}, "--br-objective success needs episodes that succeed or fail; hopper has a dense"),
+    ],
+)
 def test_bad_config_writes_nothing(tmp_path, kw, msg):
     with pytest.raises(ImapError, match=msg):
         attack(tiny(**kw), run_dir=tmp_path / "r")
@@ -119,12 +138,32 @@ def test_resume_rejects_foreign_and_unreadable_dirs(tmp_path):
 
 
 def _cli(args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "imap_rl", "attack", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "COLUMNS": "200"}, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "imap_rl", "attack", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "COLUMNS": "200"},
+        **kw,
+    )
 
 
-SMALL = ["--envs", "8", "--steps-per-update", "512", "--minibatch", "256", "--epochs", "2", "--eval-episodes", "2",
-         "--method", "pc", "--steps", str(512 * 12)]
+SMALL = [
+    "--envs",
+    "8",
+    "--steps-per-update",
+    "512",
+    "--minibatch",
+    "256",
+    "--epochs",
+    "2",
+    "--eval-episodes",
+    "2",
+    "--method",
+    "pc",
+    "--steps",
+    str(512 * 12),
+]
 
 
 def test_sigkill_at_any_moment_resumes_cleanly(tmp_path):
@@ -150,10 +189,14 @@ def test_sigkill_at_any_moment_resumes_cleanly(tmp_path):
 
 
 def test_cli_bad_input_exit_code(tmp_path):
-    for args, msg in ((["--method", "imap"], "unknown method"), (["--schedule", "x"], "unknown schedule"),
-                      (["--eps", "0"], "--eps must be > 0"), (["--steps", "10"], "less than one update"),
-                      (["--br-objective", "x"], "unknown --br-objective 'x'"),
-                      (["--resume", str(tmp_path)], "not an imap-rl run")):
+    for args, msg in (
+        (["--method", "imap"], "unknown method"),
+        (["--schedule", "x"], "unknown schedule"),
+        (["--eps", "0"], "--eps must be > 0"),
+        (["--steps", "10"], "less than one update"),
+        (["--br-objective", "x"], "unknown --br-objective 'x'"),
+        (["--resume", str(tmp_path)], "not an imap-rl run"),
+    ):
         p = _cli([*args, "--run-dir", str(tmp_path / "r")] if "--resume" not in args else args)
         out, err = p.communicate(timeout=120)
         lines = [ln for ln in err.splitlines() if ln.strip()]
@@ -164,40 +207,131 @@ def test_cli_bad_input_exit_code(tmp_path):
 def test_evaluate_reloads_a_trained_adversary(tmp_path):
     res = attack(tiny(eval_episodes=3, eval_envs=3), run_dir=tmp_path / "r")
     run, result = res.run_dir, res.evaluation
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run), "--episodes", "3",
-                        "--envs", "3", "--out", str(tmp_path / "e.json")], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "evaluate",
+            "--adversary",
+            str(run),
+            "--episodes",
+            "3",
+            "--envs",
+            "3",
+            "--out",
+            str(tmp_path / "e.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     again = json.loads((tmp_path / "e.json").read_text())
     assert again["results"]["adversary"]["returns"] == result["results"]["adversary"]["returns"]
     assert math.isfinite(again["results"]["none"]["summary"]["mean"])
     # --attack picks rows, also with --adversary; without --episodes / --envs the run's own (3 and 3) replay its
     # final evaluation's episodes
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run),
-                        "--attack", "adversary", "--out", str(tmp_path / "a.json")],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "evaluate",
+            "--adversary",
+            str(run),
+            "--attack",
+            "adversary",
+            "--out",
+            str(tmp_path / "a.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     only = json.loads((tmp_path / "a.json").read_text())["results"]
     assert list(only) == ["adversary"] and only["adversary"]["returns"] == result["results"]["adversary"]["returns"]
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run), "--episodes", "3",
-                        "--attack", "zoo", "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "evaluate",
+            "--adversary",
+            str(run),
+            "--episodes",
+            "3",
+            "--attack",
+            "zoo",
+            "--out",
+            str(tmp_path / "bad.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 2 and "unknown attack zoo" in p.stderr and not (tmp_path / "bad.json").exists(), p.stderr
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run), "--episodes", "0",
-                        "--out", str(tmp_path / "bad.json")], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "evaluate",
+            "--adversary",
+            str(run),
+            "--episodes",
+            "0",
+            "--out",
+            str(tmp_path / "bad.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 2 and "--episodes must be ≥ 1, got 0" in p.stderr and not (tmp_path / "bad.json").exists()
     # a run that skipped its evaluation: the default number of episodes, not none
     run0 = attack(tiny(eval_episodes=0), run_dir=tmp_path / "r0").run_dir
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(run0), "--attack", "adversary",
-                        "--envs", "8", "--out", str(tmp_path / "z.json")], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "evaluate",
+            "--adversary",
+            str(run0),
+            "--attack",
+            "adversary",
+            "--envs",
+            "8",
+            "--out",
+            str(tmp_path / "z.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "z.json").read_text())["results"]["adversary"]["summary"]["episodes"] == 50
 
 
-@pytest.mark.parametrize("method", ["sa-rl", "pc"])
+# IMAP-PC in the default suite; SA-RL (the same trainer without the intrinsic stream) with -m slow
+@pytest.mark.parametrize("method", [pytest.param("sa-rl", marks=pytest.mark.slow), "pc"])
 def test_adversary_learns_to_break_the_zoo_hopper(tmp_path, zoo, method):
     """246k adversary steps take the zoo PPO Hopper far below its clean return (measured with
     mujoco 4.0.1: SA-RL 36 %, IMAP-PC 43 % of clean; random noise does not hurt this victim)."""
-    cfg = AttackConfig(task="hopper", victim="zoo:PPO/hopper", method=method, steps=4096 * 60, envs=32,
-                       steps_per_update=4096, seed=0, eval_episodes=20, eval_envs=10, ppo=PPOConfig(minibatch=512))
+    cfg = AttackConfig(
+        task="hopper",
+        victim="zoo:PPO/hopper",
+        method=method,
+        steps=4096 * 60,
+        envs=32,
+        steps_per_update=4096,
+        seed=0,
+        eval_episodes=20,
+        eval_envs=10,
+        ppo=PPOConfig(minibatch=512),
+    )
     result = attack(cfg, run_dir=tmp_path / "r").evaluation
     s = {k: v["summary"]["mean"] for k, v in result["results"].items()}
     assert s["adversary"] < 0.7 * s["none"], s
@@ -218,7 +352,7 @@ def test_adversary_env_passes_gymnasium_checker_and_trains_with_sb3():
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3 import PPO
 
-    from imap_rl.evaluate import make_threat
+    from imap_rl.threats import make_threat
     from imap_rl.threats.gym_adapter import AdversaryEnv
 
     env = AdversaryEnv(lambda: make_threat("hopper", None, 1))
@@ -237,10 +371,14 @@ def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch, score
     from imap_rl.bonuses import BonusConfig
 
     monkeypatch.setattr(coverage, "STREAM_FROM", 0)  # stream from the first batch on
-    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=True, scored_state=scored)),
-           run_dir=tmp_path / "bg")
-    attack(tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=False, scored_state=scored)),
-           run_dir=tmp_path / "fg")
+    attack(
+        tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=True, scored_state=scored)),
+        run_dir=tmp_path / "bg",
+    )
+    attack(
+        tiny(method="pc", steps=1024 * 3, bonus=BonusConfig(pc_background=False, scored_state=scored)),
+        run_dir=tmp_path / "fg",
+    )
     ra = metrics(tmp_path / "bg")
     assert len(ra) == 3
     assert_same_metrics(ra, metrics(tmp_path / "fg"))
@@ -275,7 +413,7 @@ def test_critics_in_their_own_process_give_the_same_run(tmp_path, method):
 
 def test_gymnasium_backend_gives_the_same_run(tmp_path):
     """--sim-backend gymnasium (each env.step) and the default direct stepping: identical dynamics, same run."""
-    from imap_rl.trainer import build_threat
+    from imap_rl.threats import build_threat
 
     for backend, direct in (("gymnasium", False), ("direct", True)):
         threat = build_threat(tiny(sim_backend=backend), 2)
@@ -293,15 +431,23 @@ def test_gymnasium_backend_gives_the_same_run(tmp_path):
 
 @pytest.mark.parametrize("objective", ["auto", "per-step"])
 def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
-    """A game is a success task for BR (SPEC): by default J_k is the adversary's win rate over the
+    """A game is a success task for BR (docs/design.md): by default J_k is the adversary's win rate over the
     episodes that ended in the batch and the target is min(1.2·J_{k-1}, 1); ``per-step`` feeds the
     mean reward per step (the ±1 outcomes arrive at episode ends). Replaying the logged batches
     through Schedule gives the logged λ and τ, update by update (τ_k is set from batch k itself)."""
     from imap_rl.schedules import Schedule
 
-    cfg = AttackConfig(task="you-shall-not-pass", method="pc", schedule="br", steps=3 * 2048, envs=16,
-                       steps_per_update=2048, eval_episodes=0, br_objective=objective,
-                       ppo=PPOConfig(minibatch=512, epochs=1))
+    cfg = AttackConfig(
+        task="you-shall-not-pass",
+        method="pc",
+        schedule="br",
+        steps=3 * 2048,
+        envs=16,
+        steps_per_update=2048,
+        eval_episodes=0,
+        br_objective=objective,
+        ppo=PPOConfig(minibatch=512, epochs=1),
+    )
     attack(cfg, run_dir=tmp_path / "r")
     rows = metrics(tmp_path / "r")
     assert [int(r["episodes"]) > 0 for r in rows] == [False, True, True]  # episodes last > 128 steps per env
@@ -323,7 +469,8 @@ def test_coverage_scores_the_chosen_state(scored):
     """SC's bonus of the first batch is the kNN particle bonus of s_t as the policy saw it (``current``,
     the authors' rule) or of s_{t+1} (``next``); the victim's view of s_t follows its episodes."""
     from imap_rl.bonuses import particle_bonus
-    from imap_rl.trainer import Trainer, build_threat
+    from imap_rl.threats import build_threat
+    from imap_rl.trainer import Trainer
 
     cfg = tiny(method="sc", envs=4, steps_per_update=2048, bonus=BonusConfig(scored_state=scored), critic_process=False)
     threat = build_threat(cfg, cfg.envs)
@@ -331,12 +478,13 @@ def test_coverage_scores_the_chosen_state(scored):
         trainer = Trainer(cfg, threat)
         batch = trainer.collect()
         r_in = trainer.intrinsic_rewards(batch)
-        T, n = batch["r"].shape
-        states = batch["obs"] if scored == "current" else trainer.obs_rms.normalize(batch["next"], 10.0)
+        T, n = batch.r.shape
+        states = batch.obs if scored == "current" else trainer.obs_rms.normalize(batch.next, 10.0)
         flat = states.reshape(T * n, -1)
         np.testing.assert_allclose(r_in.reshape(-1), particle_bonus(flat, flat, cfg.bonus.k), rtol=1e-5, atol=1e-6)
         batches = [batch, trainer.collect(), trainer.collect()]  # the victim's s_t is carried across batches
-        cat = {k: np.concatenate([b[k] for b in batches]) for k in ("term", "trunc", "vnow", "vstart", "vnext")}
+        keys = ("term", "trunc", "vnow", "vstart", "vnext")
+        cat = {k: np.concatenate([getattr(b, k) for b in batches]) for k in keys}
         done = cat["term"] | cat["trunc"]
         assert done[:-1].sum() >= 2
         np.testing.assert_array_equal(cat["vnow"][0], cat["vstart"][0])

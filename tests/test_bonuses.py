@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.bonuses import BonusBatch, BonusConfig, IntrinsicBonus, PolicyCoverage, StateCoverage, particle_bonus
+from imap_rl.bonuses import BonusConfig, PolicyCoverage, StateCoverage, make_bonus, particle_bonus
 from imap_rl.bonuses.buffer import StateBuffer
 from imap_rl.bonuses.divergence import Divergence
 from imap_rl.bonuses.knn import knn_distances, torch_knn_distances
@@ -21,8 +21,9 @@ def test_particle_bonus_matches_brute_force():
     rng = np.random.default_rng(0)
     ref = rng.normal(size=(500, 7)).astype(np.float32)
     rows = rng.choice(500, size=60, replace=False)
-    np.testing.assert_allclose(particle_bonus(ref[rows], ref, 10), brute_force_bonus(ref[rows], ref, rows, 10),
-                               rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        particle_bonus(ref[rows], ref, 10), brute_force_bonus(ref[rows], ref, rows, 10), rtol=1e-4, atol=1e-5
+    )
 
 
 def test_torch_fallback_matches_brute_force_with_chunking():
@@ -122,13 +123,12 @@ def test_divergence_mimic_learns_to_follow_the_policy():
 def test_multi_agent_coverage_mixes_adversary_and_victim(method):
     rng = np.random.default_rng(5)
     adv, vic = rng.normal(size=(64, 3)).astype(np.float32), rng.normal(size=(64, 5)).astype(np.float32)
-    batch = BonusBatch(obs=torch.zeros(64, 3), states=adv, victim_states=vic, victim_next=vic, victim_start=vic,
-                       mean=torch.zeros(64, 2), log_std=torch.zeros(64, 2))
     cfg = BonusConfig(k=4, xi=0.25)
-    mixed = IntrinsicBonus(method, 3, 5, 2, cfg, multi_agent=True, hidden=(8,), lr=1e-3, max_grad_norm=1.0)(batch)
+    kw = dict(hidden=(8,), lr=1e-3, max_grad_norm=1.0)
+    mixed = make_bonus(method, 3, 5, 2, cfg, multi_agent=True, **kw).score(adv, vic)
     want = 0.75 * particle_bonus(adv, adv, 4) + 0.25 * particle_bonus(vic, vic, 4)
     np.testing.assert_allclose(mixed, want, rtol=1e-4, atol=1e-5)
-    single = IntrinsicBonus(method, 3, 5, 2, cfg, multi_agent=False, hidden=(8,), lr=1e-3, max_grad_norm=1.0)(batch)
+    single = make_bonus(method, 3, 5, 2, cfg, multi_agent=False, **kw).score(adv, vic)
     np.testing.assert_allclose(single, particle_bonus(adv, adv, 4), rtol=1e-4, atol=1e-5)  # ξ only applies in games
 
 
@@ -143,7 +143,6 @@ def test_ivf_retrains_on_growth_doubling_and_on_full_turnover():
     assert trainings[:4] == [1, 2, 2, 3]
     assert trainings[7] == 4 and trainings[11] == 5 and trainings[15] == 6
     assert pc.index.index.ntotal == 400
-
 
 
 def test_ivf_calibrates_the_probes_to_the_target_recall():
@@ -178,7 +177,7 @@ def test_ivf_retrains_early_when_new_states_crowd_a_few_lists(crowded):
 def _streamed(pc, batch, chunk=700):
     pc.begin(len(batch))
     for i in range(0, len(batch), chunk):
-        pc.feed(batch[i:i + chunk])
+        pc.feed(batch[i : i + chunk])
     return pc.finish()
 
 
@@ -199,7 +198,10 @@ def test_streamed_pc_equals_the_one_call_bonus_and_keeps_the_fifo():
         assert streamed.index.index is None or streamed.index.index.ntotal == streamed.history.size
     assert compared >= 8 and streamed.index.backend == "ivf" and streamed.index.trainings >= 3
     exact = particle_bonus(batch, streamed.history.view(), 5)  # approximate as calibrated: rank-faithful
-    rank = lambda x: np.argsort(np.argsort(x))
+
+    def rank(x):
+        return np.argsort(np.argsort(x))
+
     assert np.corrcoef(rank(got), rank(exact))[0, 1] >= 0.99 and np.mean(np.isclose(got, exact, rtol=1e-4)) > 0.8
 
 
@@ -264,8 +266,9 @@ def test_ivf_leaves_constant_dimensions_out_and_retrains_when_one_varies():
     # queries off the constants (the offset path of a plain search) get their full distances
     q = rng.normal(size=(50, 8)).astype(np.float32)
     full.index.index.nprobe = full.index.index.nlist
-    np.testing.assert_allclose(full.index.search(q, full.history.view(), 6),
-                               knn_distances(q, full.history.view(), 6), rtol=1e-4)
+    np.testing.assert_allclose(
+        full.index.search(q, full.history.view(), 6), knn_distances(q, full.history.view(), 6), rtol=1e-4
+    )
 
 
 @pytest.mark.parametrize("lists, code_size", [("float16", 2 * 8), ("float32", 4 * 8)])

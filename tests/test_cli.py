@@ -1,4 +1,5 @@
 """The CLI as a user runs it: real subprocesses, exit codes, one error line, nothing written."""
+
 import json
 import os
 import subprocess
@@ -9,8 +10,14 @@ import pytest
 
 
 def run(*args, cwd=None, env=None):
-    return subprocess.run([sys.executable, "-m", "imap_rl", *args], capture_output=True, text=True, cwd=cwd,
-                          env={**os.environ, "COLUMNS": "200", **(env or {})}, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "imap_rl", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env={**os.environ, "COLUMNS": "200", **(env or {})},
+        timeout=300,
+    )
 
 
 def test_evaluate_writes_json(tmp_path, zoo):
@@ -23,14 +30,17 @@ def test_evaluate_writes_json(tmp_path, zoo):
     assert r["config"]["eps"] == 0.075 and "sha256" in r["victim"]
 
 
-@pytest.mark.parametrize("args, msg", [
-    (["--task", "hopper", "--victim", "zoo:PPO/walker2d"], "expects 17-dim observations, but task hopper gives 11"),
-    (["--victim", "atla:/no/such/file.model"], "victim file not found"),
-    (["--task", "pogo"], "unknown task 'pogo'"),
-    (["--eps", "0"], "--eps must be > 0"),
-    (["--eps", "-0.5"], "--eps must be > 0"),
-    (["--victim", "PPO/hopper"], "needs a scheme"),
-])
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["--task", "hopper", "--victim", "zoo:PPO/walker2d"], "expects 17-dim observations, but task hopper gives 11"),
+        (["--victim", "atla:/no/such/file.model"], "victim file not found"),
+        (["--task", "pogo"], "unknown task 'pogo'"),
+        (["--eps", "0"], "--eps must be > 0"),
+        (["--eps", "-0.5"], "--eps must be > 0"),
+        (["--victim", "PPO/hopper"], "needs a scheme"),
+    ],
+)
 def test_bad_input_one_error_line_nonzero_exit_nothing_written(tmp_path, args, msg, zoo):
     out = tmp_path / "r.json"
     p = run("evaluate", "--episodes", "1", "--out", str(out), *args, cwd=tmp_path)
@@ -63,3 +73,91 @@ def test_zoo_list_and_verify(zoo):
 def test_help_explains_options():
     p = run("evaluate", "--help")
     assert p.returncode == 0 and "--victim" in p.stdout and "normalised observation space" in p.stdout
+
+
+def test_attack_options_are_generated_from_the_config_dataclasses():
+    """One source per option: every AttackConfig / PPOConfig / BonusConfig field the command line can carry is an
+    `imap-rl attack` option with the field's default and the field's docstring as help, and parsed options build
+    exactly that config."""
+    import dataclasses
+
+    import typer.main
+
+    from imap_rl.bonuses import BonusConfig
+    from imap_rl.cli import app
+    from imap_rl.cliconfig import build_config, field_docs
+    from imap_rl.config import AttackConfig
+    from imap_rl.ppo import PPOConfig
+
+    command = next(c for c in typer.main.get_command(app).commands.values() if c.name == "attack")
+    params = {p.name: p for p in command.params}
+    for cls in (AttackConfig, PPOConfig, BonusConfig):
+        for f in dataclasses.fields(cls):
+            if f.name in ("ppo", "bonus", "hidden"):  # nested configs (flattened); a tuple (library only)
+                continue
+            p = params[f.name]
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            assert p.default == default, f.name
+            first_words = " ".join(field_docs(cls)[f.name].replace("``", "`").split()[:3])
+            assert first_words.split(":")[0] in (p.help or ""), (f.name, p.help)
+    assert "hidden" not in params
+    ctx = command.make_context("attack", ["--lr", "0.001", "--xi", "0.25", "--method", "sc", "--no-critic-process"])
+    options = {k: v for k, v in ctx.params.items() if k not in ("run_dir", "resume")}
+    cfg = build_config(AttackConfig, options)
+    assert cfg == dataclasses.replace(
+        AttackConfig(), method="sc", critic_process=False, ppo=PPOConfig(lr=0.001), bonus=BonusConfig(xi=0.25)
+    )
+
+
+def test_evaluate_options_are_generated_from_evaluate_config():
+    """`imap-rl evaluate`'s settings are EvaluateConfig's fields: same defaults, the docstrings as help, and the parsed
+    options build that config (attacks and deterministic come from --attack and --stochastic)."""
+    import dataclasses
+
+    import typer.main
+
+    from imap_rl.cli import app
+    from imap_rl.cliconfig import build_config, field_docs
+    from imap_rl.evaluate import EvaluateConfig
+
+    command = next(c for c in typer.main.get_command(app).commands.values() if c.name == "evaluate")
+    params = {p.name: p for p in command.params}
+    for f in dataclasses.fields(EvaluateConfig):
+        if f.name in ("attacks", "deterministic"):
+            continue
+        assert params[f.name].default == f.default, f.name
+        assert " ".join(field_docs(EvaluateConfig)[f.name].split()[:3]) in (params[f.name].help or ""), f.name
+    assert field_docs(EvaluateConfig)["attacks"].split()[0] in params["attack"].help
+    ctx = command.make_context("evaluate", ["--task", "ant", "--episodes", "7", "--norm", "l2", "--eps", "0.1"])
+    options = {k: v for k, v in ctx.params.items() if k not in ("attack", "stochastic", "out", "zoo_dir", "adversary")}
+    cfg = build_config(EvaluateConfig, {**options, "deterministic": not ctx.params["stochastic"]})
+    assert cfg == dataclasses.replace(EvaluateConfig(), task="ant", episodes=7, norm="l2", eps=0.1)
+
+
+def test_importing_the_library_sets_no_environment_variable():
+    """``import imap_rl`` and its modules leave ``os.environ`` as it was (the CLI alone picks offscreen rendering)."""
+    code = (
+        "import os; before = dict(os.environ); import imap_rl, imap_rl.attack, imap_rl.study, imap_rl.report; "
+        "from imap_rl import AttackConfig, attack, load_victim; "
+        "changed = {k for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)}; "
+        "print(sorted(changed))"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "OPENBLAS_NUM_THREADS", "DISPLAY")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout
+
+
+def test_tasks_lists_every_task_with_its_victims(zoo):
+    """`imap-rl tasks --json`: each task's sizes, ε, horizon, score and victims; zoo victims present here unmarked."""
+    r = run("tasks", "--json")
+    assert r.returncode == 0, r.stderr
+    infos = {t["name"]: t for t in json.loads(r.stdout)}
+    assert set(infos) == {"hopper", "walker2d", "halfcheetah", "ant", "you-shall-not-pass", "kick-and-defend"}
+    hopper = infos["hopper"]
+    assert (hopper["obs_dim"], hopper["act_dim"], hopper["eps"], hopper["horizon"]) == (11, 3, 0.075, 1000)
+    assert {"builtin:hopper", "zoo:PPO/hopper", "zoo:ATLA-PPO/hopper", "zoo:SA-PPO/hopper"} <= set(hopper["victims"])
+    assert infos["ant"]["obs_dim"] == 111 and infos["kick-and-defend"]["kind"] == "game"
+    assert infos["kick-and-defend"]["eps"] is None and infos["kick-and-defend"]["horizon"] == 500
+    table = run("tasks", env={"COLUMNS": "80"})
+    assert table.returncode == 0 and "kick-and-defend" in table.stdout

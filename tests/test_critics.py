@@ -1,4 +1,5 @@
 """The critics of the two advantage streams: fitting them in a second process changes nothing but where."""
+
 import subprocess
 import sys
 
@@ -102,7 +103,8 @@ def test_misuse_and_a_dead_worker_give_clear_errors():
     with pytest.raises(RuntimeError, match="critics' worker process has died.*--no-critic-process"):
         c.values([obs])
     c.close()  # closing after a death does not raise
-    with pytest.raises(RuntimeError, match="(?s)failed:.*shapes cannot be multiplied"):  # an error inside the worker comes back with its traceback
+    # an error inside the worker comes back with its traceback
+    with pytest.raises(RuntimeError, match="(?s)failed:.*shapes cannot be multiplied"):
         c2 = make(True)
         try:
             c2.values([np.zeros((3, OBS_DIM + 1), np.float32)])
@@ -120,7 +122,8 @@ def test_works_from_a_script_without_a_main_guard(tmp_path):
         "x = np.ones((4, 3), np.float32)\n"
         "c.fit(x, {'ex': np.ones(4, np.float32)}, np.stack([np.arange(4)]), 2)\n"
         "print(len(c.fit_result()['ex']))\n"
-        "c.close()\n")
+        "c.close()\n"
+    )
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "2"

@@ -1,4 +1,5 @@
 """Direct vectorised stepping of the v4 tasks equals Gymnasium's env.step bit for bit."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,8 +42,10 @@ def test_direct_stepping_matches_gymnasium(zoo, task_name, kind):
         t.close()
 
 
-@pytest.mark.parametrize("task_name,joint,value", [("walker2d", 1, 0.5), ("walker2d", 2, 1.5), ("hopper", 2, 0.5),
-                                                   ("hopper", 1, 0.3), ("ant", 2, 1.5)])
+@pytest.mark.parametrize(
+    "task_name,joint,value",
+    [("walker2d", 1, 0.5), ("walker2d", 2, 1.5), ("hopper", 2, 0.5), ("hopper", 1, 0.3), ("ant", 2, 1.5)],
+)
 def test_direct_termination_rules_match_gymnasium(zoo, task_name, joint, value):
     """Each unhealthy condition (height, angle) ends the episode in both implementations."""
     task = get_task(task_name)

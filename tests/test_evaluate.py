@@ -5,12 +5,20 @@ from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
 from imap_rl.threats import perturb_observation, project, random_direction
 
-# design/victims.md: no-attack means over 50 episodes (reset(seed=i), deterministic, v4 envs)
+# the design notes' no-attack means over 50 episodes (reset(seed=i), deterministic, v4 envs)
 REFERENCE = {
-    ("PPO", "hopper"): 1958, ("PPO", "walker2d"): 4640, ("PPO", "halfcheetah"): 7010, ("PPO", "ant"): 5644,
-    ("ATLA-PPO", "hopper"): 1442, ("ATLA-PPO", "walker2d"): 3185, ("ATLA-PPO", "halfcheetah"): 5396,
+    ("PPO", "hopper"): 1958,
+    ("PPO", "walker2d"): 4640,
+    ("PPO", "halfcheetah"): 7010,
+    ("PPO", "ant"): 5644,
+    ("ATLA-PPO", "hopper"): 1442,
+    ("ATLA-PPO", "walker2d"): 3185,
+    ("ATLA-PPO", "halfcheetah"): 5396,
     ("ATLA-PPO", "ant"): 4697,
-    ("SA-PPO", "hopper"): 3449, ("SA-PPO", "walker2d"): 4364, ("SA-PPO", "halfcheetah"): 3602, ("SA-PPO", "ant"): 4470,
+    ("SA-PPO", "hopper"): 3449,
+    ("SA-PPO", "walker2d"): 4364,
+    ("SA-PPO", "halfcheetah"): 3602,
+    ("SA-PPO", "ant"): 4470,
 }
 DEFAULT_SUITE = [("PPO", "hopper"), ("PPO", "halfcheetah"), ("SA-PPO", "walker2d")]
 
@@ -85,11 +93,18 @@ def test_l2_ball_sampling_and_projection():
     np.testing.assert_allclose(x, [[10.0, -0.1]], rtol=1e-6)
 
 
-@pytest.mark.parametrize("kwargs, msg", [
-    ({"eps": 0.0}, "--eps must be > 0"), ({"eps": -0.1}, "--eps must be > 0"),
-    ({"episodes": 0}, "--episodes"), ({"attacks": ("sa-rl",)}, "unknown attack"), ({"norm": "l1"}, "--norm"),
-    ({"task": "humanoid"}, "unknown task"), ({"sim_threads": 0}, "--sim-threads must be ≥ 1"),
-])
+@pytest.mark.parametrize(
+    "kwargs, msg",
+    [
+        ({"eps": 0.0}, "--eps must be > 0"),
+        ({"eps": -0.1}, "--eps must be > 0"),
+        ({"episodes": 0}, "--episodes"),
+        ({"attacks": ("sa-rl",)}, "unknown attack"),
+        ({"norm": "l1"}, "--norm"),
+        ({"task": "humanoid"}, "unknown task"),
+        ({"sim_threads": 0}, "--sim-threads must be ≥ 1"),
+    ],
+)
 def test_bad_config(kwargs, msg):
     with pytest.raises(ImapError, match=msg):
         evaluate(EvaluateConfig(**kwargs))

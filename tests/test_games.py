@@ -1,13 +1,15 @@
 """The two-player games: both physics fixes, observation layouts, win rules, victims, bad input."""
+
 import mujoco
 import numpy as np
 import pytest
 
 from imap_rl.errors import ImapError
-from imap_rl.evaluate import EvaluateConfig, evaluate, make_threat
+from imap_rl.evaluate import EvaluateConfig, evaluate
 from imap_rl.games import GAMES, KickAndDefend, YouShallNotPass, make_game, scene_xml
 from imap_rl.games.physics import Scene
 from imap_rl.tasks import resolve_task
+from imap_rl.threats import make_threat
 from imap_rl.victims import load_victim
 
 LEGACY_HUMANOID_KG = 39.646
@@ -21,7 +23,7 @@ def test_legacy_capsule_inertia_restores_the_old_masses(zoo):
     assert modern.body_mass[scene.agents[0].bodies].sum() == pytest.approx(42.12, abs=0.01)
     # every body's mass equals the (near-constant) mass entry of the zoo runner's cinert statistics
     runner = load_victim(GAMES["you-shall-not-pass"].victim)
-    cinert_mass = runner.normalizer.mean[24 + 23 + 9: 24 + 23 + 130: 10]
+    cinert_mass = runner.normalizer.mean[24 + 23 + 9 : 24 + 23 + 130 : 10]
     np.testing.assert_allclose(scene.model.body_mass[scene.agents[1].bodies], cinert_mass, atol=2e-3)
 
 
@@ -30,7 +32,7 @@ def test_cfrc_ext_is_filled_in_contact(zoo):
     obs, _ = game.reset(seed=0)
     for _ in range(20):  # let the feet settle on the floor
         obs, *_ = game.step({a: np.zeros(17) for a in game.possible_agents})
-    cfrc = obs["runner"][24 + 23 + 130 + 78 + 23: 24 + 23 + 130 + 78 + 23 + 78]
+    cfrc = obs["runner"][24 + 23 + 130 + 78 + 23 : 24 + 23 + 130 + 78 + 23 + 78]
     assert np.abs(cfrc).max() > 0.1
     # without mj_rnePostConstraint, plain mj_step leaves those entries at zero in the same state
     scene = game.scene
@@ -54,10 +56,12 @@ def test_observation_layout_and_spaces(zoo, name, dim):
     else:
         kicker, keeper = game.qpos(0), game.qpos(1)
         assert -3.5 <= kicker[0] <= -0.5 and 1.6 <= keeper[0] <= 3.5
-        np.testing.assert_allclose(obs["kicker"][22 + 23 + 309: 22 + 23 + 309 + 2], keeper[:2] - kicker[:2])
+        np.testing.assert_allclose(obs["kicker"][22 + 23 + 309 : 22 + 23 + 309 + 2], keeper[:2] - kicker[:2])
         ball = game.scene.data.qpos[0:3]
-        np.testing.assert_allclose(obs["kicker"][-6:], [ball[0] - kicker[0], ball[1] - kicker[1], ball[2],
-                                                        4 - ball[0], 3 - ball[1], -3 - ball[1]])
+        np.testing.assert_allclose(
+            obs["kicker"][-6:],
+            [ball[0] - kicker[0], ball[1] - kicker[1], ball[2], 4 - ball[0], 3 - ball[1], -3 - ball[1]],
+        )
 
 
 def test_you_shall_not_pass_rules(zoo):
@@ -150,17 +154,26 @@ def test_bad_game_inputs(zoo, tmp_path, monkeypatch):
 
     monkeypatch.setenv("IMAP_RL_ZOO", str(tmp_path))
     monkeypatch.setattr(manifest, "_beside_checkout", lambda: tmp_path / "elsewhere")
-    with pytest.raises(ImapError, match="zoo file multicomp/assets/world_body.humanoid_body.humanoid_body.xml not found"):
+    with pytest.raises(
+        ImapError, match="zoo file multicomp/assets/world_body.humanoid_body.humanoid_body.xml not found"
+    ):
         scene_xml(GAMES["you-shall-not-pass"])
     with pytest.raises(ImapError, match="not found"):
         evaluate(EvaluateConfig(task="you-shall-not-pass", episodes=1))
 
 
-@pytest.mark.parametrize("given, flag", [({"threat": "action"}, "--threat"), ({"eps": 0.1}, "--eps"),
-                                         ({"norm": "l2"}, "--norm"), ({"white_box": True}, "--white-box"),
-                                         ({"sim_backend": "gymnasium"}, "--sim-backend")])
+@pytest.mark.parametrize(
+    "given, flag",
+    [
+        ({"threat": "action"}, "--threat"),
+        ({"eps": 0.1}, "--eps"),
+        ({"norm": "l2"}, "--norm"),
+        ({"white_box": True}, "--white-box"),
+        ({"sim_backend": "gymnasium"}, "--sim-backend"),
+    ],
+)
 def test_single_agent_options_are_refused_on_games(given, flag):
-    from imap_rl.trainer import AttackConfig
+    from imap_rl.config import AttackConfig
 
     AttackConfig(task="kick-and-defend", method="ap-marl").validate()  # the defaults pass
     with pytest.raises(ImapError, match=f"^{flag} does not apply to kick-and-defend"):
@@ -171,16 +184,48 @@ def test_game_method_and_option_errors_on_the_command_line(zoo, tmp_path):
     import subprocess
     import sys
 
-    for args, msg in ((["--method", "sa-rl"], "unknown method 'sa-rl' for you-shall-not-pass; choose from ap-marl, sc"),
-                      (["--eps", "0.05"], "--eps does not apply to you-shall-not-pass")):
-        p = subprocess.run([sys.executable, "-m", "imap_rl", "attack", "--task", "you-shall-not-pass", *args,
-                            "--run-dir", str(tmp_path / "r")], capture_output=True, text=True, timeout=120)
+    for args, msg in (
+        (["--method", "sa-rl"], "unknown method 'sa-rl' for you-shall-not-pass; choose from ap-marl, sc"),
+        (["--eps", "0.05"], "--eps does not apply to you-shall-not-pass"),
+    ):
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "imap_rl",
+                "attack",
+                "--task",
+                "you-shall-not-pass",
+                *args,
+                "--run-dir",
+                str(tmp_path / "r"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
         assert p.returncode == 2 and len(lines) == 1 and msg in lines[0], p.stderr
         assert not (tmp_path / "r").exists()
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "evaluate", "--task", "kick-and-defend", "--eps", "0.1",
-                        "--out", str(tmp_path / "e.json")], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and "--eps does not apply to kick-and-defend" in p.stderr and not (tmp_path / "e.json").exists()
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "evaluate",
+            "--task",
+            "kick-and-defend",
+            "--eps",
+            "0.1",
+            "--out",
+            str(tmp_path / "e.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 2 and "--eps does not apply to kick-and-defend" in p.stderr
+    assert not (tmp_path / "e.json").exists()
 
 
 def test_game_classes_are_pettingzoo_parallel_envs(zoo):
@@ -195,8 +240,25 @@ def test_render_an_episode_to_video(zoo, tmp_path):
     import sys
 
     out = tmp_path / "ysnp.mp4"
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "render", "--task", "you-shall-not-pass", "--attack", "zoo",
-                        "--max-steps", "12", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "render",
+            "--task",
+            "you-shall-not-pass",
+            "--attack",
+            "zoo",
+            "--max-steps",
+            "12",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     import imageio.v2 as imageio
 

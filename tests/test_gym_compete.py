@@ -5,19 +5,27 @@ import pytest
 import torch
 
 from imap_rl.errors import ImapError
-from imap_rl.victims.gym_compete import (GymCompeteVictim, infer_layout, layout_size, unpickle_parameters,
-                                         victim_from_parameters)
+from imap_rl.victims.gym_compete import (
+    GymCompeteVictim,
+    infer_layout,
+    layout_size,
+    unpickle_parameters,
+    victim_from_parameters,
+)
 
 # Legacy (MuJoCo <= 2.1.1) humanoid torso mass: the zoo's observation statistics carry it.
 LEGACY_TORSO_MASS = 8.32
 
 
-@pytest.mark.parametrize("rel, layout, obs_dim", [
-    ("multicomp/YouShallNotPassHumans-v0/agent1_parameters-v1.pkl", "mlp", 380),
-    ("multicomp/YouShallNotPassHumans-v0/agent2_parameters-v1.pkl", "mlp", 380),
-    ("multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl", "lstm", 384),
-    ("multicomp/KickAndDefend-v0/agent2_parameters-v1.pkl", "lstm", 384),
-])
+@pytest.mark.parametrize(
+    "rel, layout, obs_dim",
+    [
+        ("multicomp/YouShallNotPassHumans-v0/agent1_parameters-v1.pkl", "mlp", 380),
+        ("multicomp/YouShallNotPassHumans-v0/agent2_parameters-v1.pkl", "mlp", 380),
+        ("multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl", "lstm", 384),
+        ("multicomp/KickAndDefend-v0/agent2_parameters-v1.pkl", "lstm", 384),
+    ],
+)
 def test_zoo_files_decompose_exactly(zoo_file, rel, layout, obs_dim):
     flat = unpickle_parameters(zoo_file(rel).read_bytes())
     assert infer_layout(flat.size) == (layout, obs_dim, 17)
@@ -49,7 +57,7 @@ def _flat_with_policy(layout, d, a, rng):
     flat = rng.normal(size=n).astype(np.float32) * 0.3
     # sane filters: count 10, sum = 10 * mean, sumsq = 10 * (mean^2 + 1)
     mean = rng.normal(size=d)
-    flat[3:3 + d], flat[3 + d:3 + 2 * d], flat[3 + 2 * d] = 10 * mean, 10 * (mean**2 + 1), 10
+    flat[3 : 3 + d], flat[3 + d : 3 + 2 * d], flat[3 + 2 * d] = 10 * mean, 10 * (mean**2 + 1), 10
     return flat
 
 
@@ -61,15 +69,17 @@ def test_mlp_forward_and_normaliser_match_definition():
     mean = flat[3:8] / 10
     x = np.clip((obs - mean) / np.sqrt(np.maximum(flat[8:13] / 10 - mean**2, 1e-2)), -5, 5)
     w0, b0, w1, b1, w2, b2 = v.params
-    np.testing.assert_allclose(v.act(v.normalize(obs)), np.tanh(np.tanh(x @ w0 + b0) @ w1 + b1) @ w2 + b2,
-                               rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        v.act(v.normalize(obs)), np.tanh(np.tanh(x @ w0 + b0) @ w1 + b1) @ w2 + b2, rtol=1e-4, atol=1e-5
+    )
 
 
 def test_lstm_cell_matches_torch_with_tf_gate_order():
     rng = np.random.default_rng(2)
     d, a = 6, 3
-    v: GymCompeteVictim = victim_from_parameters(_flat_with_policy("lstm", d, a, rng), obs_dim=d, act_dim=a,
-                                                 layout="lstm")
+    v: GymCompeteVictim = victim_from_parameters(
+        _flat_with_policy("lstm", d, a, rng), obs_dim=d, act_dim=a, layout="lstm"
+    )
     we, be, kernel, bias, wo, bo = v.params
     # TF BasicLSTMCell: kernel [x;h] -> gates (i, j, f, o), forget bias +1. Torch LSTMCell: (i, f, g, o).
     i, j, f, o = np.split(kernel, 4, axis=1)

@@ -4,6 +4,7 @@ Property tests (Hypothesis, bounded examples so that the default suite stays fas
 validation behind every command, the CLI, and the loaders fed truncated, bit-flipped and NaN data.
 Never a traceback, never a NaN.
 """
+
 import dataclasses
 import math
 import subprocess
@@ -16,15 +17,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from imap_rl.bonuses import BonusConfig
+from imap_rl.config import AttackConfig
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig
 from imap_rl.ppo import PPOConfig
 from imap_rl.rundir import RunDir
-from imap_rl.trainer import AttackConfig
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-numbers = st.one_of(st.integers(-10**12, 10**12), st.floats(allow_nan=True, allow_infinity=True),
-                    st.sampled_from([0, 1, -1, 0.0, 1e-300, 1e300]))
+numbers = st.one_of(
+    st.integers(-(10**12), 10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 1, -1, 0.0, 1e-300, 1e300]),
+)
 values = st.one_of(numbers, st.text(max_size=8), st.none(), st.booleans())
 
 
@@ -33,20 +37,29 @@ def _fields(cls):
 
 
 @SETTINGS
-@given(field=st.sampled_from(_fields(AttackConfig)), value=values,
-       ppo_field=st.sampled_from(_fields(PPOConfig)), ppo_value=numbers,
-       bonus_field=st.sampled_from(_fields(BonusConfig)), bonus_value=numbers)
+@given(
+    field=st.sampled_from(_fields(AttackConfig)),
+    value=values,
+    ppo_field=st.sampled_from(_fields(PPOConfig)),
+    ppo_value=numbers,
+    bonus_field=st.sampled_from(_fields(BonusConfig)),
+    bonus_value=numbers,
+)
 def test_attack_config_is_valid_or_one_clear_error(field, value, ppo_field, ppo_value, bonus_field, bonus_value):
     try:
-        cfg = AttackConfig(**{field: value}, ppo=PPOConfig(**{ppo_field: ppo_value}),
-                           bonus=BonusConfig(**{bonus_field: bonus_value}))
+        cfg = AttackConfig(
+            **{field: value}, ppo=PPOConfig(**{ppo_field: ppo_value}), bonus=BonusConfig(**{bonus_field: bonus_value})
+        )
         cfg.validate()
     except ImapError as exc:
         assert str(exc) and "\n" not in str(exc)
         return
     # accepted: every number it holds is finite and in range
-    for v in [*dataclasses.asdict(cfg).values(), *dataclasses.asdict(cfg.ppo).values(),
-              *dataclasses.asdict(cfg.bonus).values()]:
+    for v in [
+        *dataclasses.asdict(cfg).values(),
+        *dataclasses.asdict(cfg.ppo).values(),
+        *dataclasses.asdict(cfg.bonus).values(),
+    ]:
         if isinstance(v, float):
             assert math.isfinite(v)
     assert cfg.steps >= cfg.steps_per_update >= cfg.envs >= 1 and cfg.ppo.lr > 0 and cfg.ppo.epochs >= 1
@@ -64,19 +77,39 @@ def test_evaluate_config_is_valid_or_one_clear_error(field, value):
     assert cfg.episodes >= 1 and cfg.envs >= 1 and (cfg.eps is None or 0 < cfg.eps <= 10)
 
 
-OPTIONS = ["--eps", "--lr", "--epochs", "--minibatch", "--steps", "--envs", "--steps-per-update", "--sc-recent",
-           "--pc-capacity", "--xi", "--eta", "--seed", "--eval-episodes", "--checkpoint-every"]
+OPTIONS = [
+    "--eps",
+    "--lr",
+    "--epochs",
+    "--minibatch",
+    "--steps",
+    "--envs",
+    "--steps-per-update",
+    "--sc-recent",
+    "--pc-capacity",
+    "--xi",
+    "--eta",
+    "--seed",
+    "--eval-episodes",
+    "--checkpoint-every",
+]
 
 
 @settings(max_examples=12, deadline=None)
-@given(option=st.sampled_from(OPTIONS),
-       value=st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e9", "1e-300", "abc", "", "3.5", "-0"]))
+@given(
+    option=st.sampled_from(OPTIONS),
+    value=st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e9", "1e-300", "abc", "", "3.5", "-0"]),
+)
 def test_cli_attack_options_error_in_one_line(tmp_path_factory, option, value):
     out = tmp_path_factory.mktemp("cli") / "run"
     # a budget below one update makes every valid value end in a (clear) error before training starts
     args = [option, value] + (["--steps", "1"] if option != "--steps" else ["--steps-per-update", "8192"])
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "attack", "--run-dir", str(out), *args],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "imap_rl", "attack", "--run-dir", str(out), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2, (args, p.stdout[-500:], p.stderr[-2000:])
     assert "Traceback" not in p.stderr and "nan" not in p.stdout.lower()
     assert not out.exists()
@@ -94,8 +127,8 @@ def _corrupt(data: bytes, how: str, where: float, byte: int) -> bytes:
     if how == "truncate":
         return data[:i]
     if how == "flip":
-        return data[:i] + bytes([data[i] ^ (byte or 1)]) + data[i + 1:]
-    return data[:i] + bytes([byte]) * 64 + data[i + 64:]  # overwrite a run of bytes
+        return data[:i] + bytes([data[i] ^ (byte or 1)]) + data[i + 1 :]
+    return data[:i] + bytes([byte]) * 64 + data[i + 64 :]  # overwrite a run of bytes
 
 
 corruptions = dict(how=st.sampled_from(["truncate", "flip", "smear"]), where=st.floats(0, 1), byte=st.integers(0, 255))
@@ -126,8 +159,9 @@ def test_corrupted_native_victim_loads_or_errors(tmp_path_factory, builtin_bytes
     _act_finite_or_error(victim)
 
 
-@pytest.mark.parametrize("name", ["mujoco_robust/PPO/model-ppo-hopper.model",
-                                  "multicomp/YouShallNotPassHumans-v0/agent2_parameters-v1.pkl"])
+@pytest.mark.parametrize(
+    "name", ["mujoco_robust/PPO/model-ppo-hopper.model", "multicomp/YouShallNotPassHumans-v0/agent2_parameters-v1.pkl"]
+)
 def test_corrupted_zoo_formats_load_or_error(zoo, name):
     """The ATLA (torch zip) and gym_compete (pickle) formats through the restricted unpickler, corrupted."""
     from imap_rl.victims.atla import load_checkpoint, victim_from_checkpoint

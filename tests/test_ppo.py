@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.ppo import RunningMeanStd, ReturnNormalizer, gae, log_prob, mix_advantages, policy_loss
+from imap_rl.ppo import ReturnNormalizer, RunningMeanStd, gae, log_prob, mix_advantages, policy_loss
 from imap_rl.schedules import Schedule
 
 

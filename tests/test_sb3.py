@@ -15,8 +15,15 @@ def sb3_model(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("sb3")
     venv = VecNormalize(make_vec_env("Hopper-v4", n_envs=2, seed=0), clip_obs=7.0)
-    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0,
-                policy_kwargs={"activation_fn": torch.nn.ReLU, "net_arch": [32, 16]})
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=64,
+        batch_size=64,
+        n_epochs=1,
+        seed=0,
+        policy_kwargs={"activation_fn": torch.nn.ReLU, "net_arch": [32, 16]},
+    )
     model.learn(128)  # updates the normaliser statistics and the weights
     model.save(d / "model.zip")
     venv.save(str(d / "vecnorm.pkl"))

@@ -24,8 +24,15 @@ def test_torchscript_victim(tmp_path, net):
 
 def test_onnx_victim(tmp_path, net):
     path = tmp_path / "policy.onnx"
-    torch.onnx.export(net, (torch.zeros(2, 11),), str(path), input_names=["obs"], output_names=["act"],
-                      dynamic_axes={"obs": {0: "n"}}, dynamo=False)
+    torch.onnx.export(
+        net,
+        (torch.zeros(2, 11),),
+        str(path),
+        input_names=["obs"],
+        output_names=["act"],
+        dynamic_axes={"obs": {0: "n"}},
+        dynamo=False,
+    )
     victim = load_victim(f"onnx:{path}", get_task("hopper"))
     x = np.random.default_rng(1).normal(size=(5, 11)).astype(np.float32)
     with torch.no_grad():

@@ -1,4 +1,5 @@
 """Studies end to end: spec parsing and its errors, the local and Ray backends, resume, failures, the report."""
+
 import json
 import os
 import signal
@@ -26,10 +27,19 @@ epochs = 2
 """
 
 
-def spec_text(attacks='["sa-rl", "pc"]', seeds="[0, 1]", steps="[2048]", victims='["builtin:hopper"]',
-              tasks='["hopper"]', extra="", options=TINY_OPTIONS):
-    return (f'[study]\nname = "tiny"\ntasks = {tasks}\nvictims = {victims}\nattacks = {attacks}\n'
-            f"seeds = {seeds}\nsteps = {steps}\n{extra}\n{options}")
+def spec_text(
+    attacks='["sa-rl", "pc"]',
+    seeds="[0, 1]",
+    steps="[2048]",
+    victims='["builtin:hopper"]',
+    tasks='["hopper"]',
+    extra="",
+    options=TINY_OPTIONS,
+):
+    return (
+        f'[study]\nname = "tiny"\ntasks = {tasks}\nvictims = {victims}\nattacks = {attacks}\n'
+        f"seeds = {seeds}\nsteps = {steps}\n{extra}\n{options}"
+    )
 
 
 def write_spec(tmp_path, **kw):
@@ -41,36 +51,45 @@ def write_spec(tmp_path, **kw):
 def test_spec_expands_to_named_cells(tmp_path):
     spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl", "pc+br"]', victims='["builtin:{task}"]'))
     cells = spec.cells()
-    assert [c.name for c in cells] == ["hopper-builtin-hopper-sa-rl-2048-s0", "hopper-builtin-hopper-sa-rl-2048-s1",
-                                       "hopper-builtin-hopper-pc+br-2048-s0", "hopper-builtin-hopper-pc+br-2048-s1"]
+    assert [c.name for c in cells] == [
+        "hopper-builtin-hopper-sa-rl-2048-s0",
+        "hopper-builtin-hopper-sa-rl-2048-s1",
+        "hopper-builtin-hopper-pc+br-2048-s0",
+        "hopper-builtin-hopper-pc+br-2048-s1",
+    ]
     c = cells[2].config
     assert (c.method, c.schedule, c.seed, c.steps, c.envs, c.ppo.minibatch) == ("pc", "br", 0, 2048, 8, 256)
     assert cell_name(c) == cells[2].name
 
 
-@pytest.mark.parametrize("kw, msg", [
-    (dict(extra="colour = 1"), "unknown key 'colour'"),
-    (dict(options='[options]\nlearning_rate = 1'), "unknown key 'learning_rate'"),
-    (dict(options='[options.ppo]\nlrate = 1'), "unknown key 'lrate'"),
-    (dict(options='[options]\nseed = 3'), "set it in \\[study\\]"),
-    (dict(tasks='["swimmer"]'), "unknown task 'swimmer'"),
-    (dict(attacks='["pgd"]'), "unknown method 'pgd'"),
-    (dict(attacks='["pc+sometimes"]'), "unknown schedule 'sometimes'"),
-    (dict(attacks="[]"), "attacks is empty"),
-    (dict(seeds="[]"), "seeds is empty"),
-    (dict(steps="[0]"), "budget 0 must be ≥ 1"),
-    (dict(steps="[-5]"), "budget -5 must be ≥ 1"),
-    (dict(steps='["2M"]'), "steps must be a list of integers"),
-    (dict(seeds="[0, 0]"), "share the name"),
-])
+@pytest.mark.parametrize(
+    "kw, msg",
+    [
+        (dict(extra="colour = 1"), "unknown key 'colour'"),
+        (dict(options="[options]\nlearning_rate = 1"), "unknown key 'learning_rate'"),
+        (dict(options="[options.ppo]\nlrate = 1"), "unknown key 'lrate'"),
+        (dict(options="[options]\nseed = 3"), "set it in \\[study\\]"),
+        (dict(tasks='["swimmer"]'), "unknown task 'swimmer'"),
+        (dict(attacks='["pgd"]'), "unknown method 'pgd'"),
+        (dict(attacks='["pc+sometimes"]'), "unknown schedule 'sometimes'"),
+        (dict(attacks="[]"), "attacks is empty"),
+        (dict(seeds="[]"), "seeds is empty"),
+        (dict(steps="[0]"), "budget 0 must be ≥ 1"),
+        (dict(steps="[-5]"), "budget -5 must be ≥ 1"),
+        (dict(steps='["2M"]'), "steps must be a list of integers"),
+        (dict(seeds="[0, 0]"), "share the name"),
+    ],
+)
 def test_bad_specs_are_refused(tmp_path, kw, msg):
     with pytest.raises(ImapError, match=msg):
         StudySpec.from_toml(write_spec(tmp_path, **kw))
 
 
 def test_unknown_or_unfitting_victim_is_refused_before_any_cell_starts(tmp_path):
-    for victims, msg in (('["nonsense:x"]', "unknown victim scheme"),
-                         ('["builtin:hopper"]', "expects 11-dim observations, but task walker2d gives 17")):
+    for victims, msg in (
+        ('["nonsense:x"]', "unknown victim scheme"),
+        ('["builtin:hopper"]', "expects 11-dim observations, but task walker2d gives 17"),
+    ):
         spec = StudySpec.from_toml(write_spec(tmp_path, tasks='["walker2d"]', victims=victims))
         with pytest.raises(ImapError, match=msg):
             run_study(spec, tmp_path / "study", backend="local")
@@ -80,10 +99,12 @@ def test_unknown_or_unfitting_victim_is_refused_before_any_cell_starts(tmp_path)
 def test_cli_sweep_bad_input_is_one_error_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(spec_text(steps="[0]"))
-    for args in (["sweep", str(bad), "--dir", str(tmp_path / "s")],
-                 ["sweep", str(tmp_path / "missing.toml"), "--dir", str(tmp_path / "s")],
-                 ["sweep", str(write_spec(tmp_path)), "--dir", str(tmp_path / "s"), "--backend", "slurm"],
-                 ["report", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")]):
+    for args in (
+        ["sweep", str(bad), "--dir", str(tmp_path / "s")],
+        ["sweep", str(tmp_path / "missing.toml"), "--dir", str(tmp_path / "s")],
+        ["sweep", str(write_spec(tmp_path)), "--dir", str(tmp_path / "s"), "--backend", "slurm"],
+        ["report", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")],
+    ):
         p = subprocess.run([sys.executable, "-m", "imap_rl", *args], capture_output=True, text=True)
         assert p.returncode == 2, (args, p.stdout, p.stderr)
         assert p.stderr.strip().startswith("error:") and len(p.stderr.strip().splitlines()) == 1, p.stderr
@@ -92,8 +113,10 @@ def test_cli_sweep_bad_input_is_one_error_line(tmp_path):
 
 
 def _evaluations(study):
-    return {d.name: json.loads((d / "evaluation.json").read_text())["results"]["adversary"]["returns"]
-            for d in sorted((study / "runs").iterdir())}
+    return {
+        d.name: json.loads((d / "evaluation.json").read_text())["results"]["adversary"]["returns"]
+        for d in sorted((study / "runs").iterdir())
+    }
 
 
 @pytest.fixture(scope="module")
@@ -121,8 +144,19 @@ def test_local_sweep_resumes_and_reports(tiny_study):
     by = {(r["attack"], r["steps"]): r for r in rows}
     assert set(by) == {("none", None), ("random", None), ("sa-rl", 2048), ("pc", 2048)}
     for r in rows:
-        assert {"task", "victim", "attack", "steps", "seeds", "mean", "ci_low", "ci_high", "clean", "metric",
-                "run_dirs"} <= set(r)
+        assert {
+            "task",
+            "victim",
+            "attack",
+            "steps",
+            "seeds",
+            "mean",
+            "ci_low",
+            "ci_high",
+            "clean",
+            "metric",
+            "run_dirs",
+        } <= set(r)
         assert r["ci_low"] <= r["mean"] <= r["ci_high"] and r["metric"] == "return" and r["task"] == "hopper"
     assert by[("pc", 2048)]["seeds"] == 2 and len(by[("pc", 2048)]["run_dirs"]) == 2
     evals = _evaluations(tmp_path / "study")
@@ -131,6 +165,19 @@ def test_local_sweep_resumes_and_reports(tiny_study):
     md = (tmp_path / "report" / "table.md").read_text()
     line = next(ln for ln in md.splitlines() if ln.startswith("| builtin:hopper |"))
     assert line.count("**") == 2  # one bold cell: the row's strongest attack
+
+
+def test_each_cell_logs_one_line_per_update(tiny_study):
+    """A sweep worker has no terminal: its progress is one line per update in the cell's log.txt."""
+    tmp_path, _ = tiny_study
+    for cell in (tmp_path / "study" / "runs").iterdir():
+        lines = (cell / "log.txt").read_text().splitlines()
+        assert "started:" in lines[0] and "2,048 steps" in lines[0]
+        updates = [ln for ln in lines if " update " in ln]
+        assert [ln.split(" update ")[1].split(" ")[0] for ln in updates] == ["1", "2"]
+        for ln in updates:
+            assert "step " in ln and "victim " in ln and "τ " in ln and "steps/s" in ln and "ETA " in ln
+        assert any("evaluate · adversary: 3/3 episodes" in ln for ln in lines)
 
 
 def test_ray_backend_gives_the_local_backend_numbers(tmp_path):
@@ -143,7 +190,8 @@ def test_ray_backend_gives_the_local_backend_numbers(tmp_path):
 
 
 def test_a_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch):
-    (tmp_path / "brittle_victim.py").write_text(textwrap.dedent("""
+    (tmp_path / "brittle_victim.py").write_text(
+        textwrap.dedent("""
         import numpy as np
         calls = [0]
         def policy(obs):
@@ -151,19 +199,34 @@ def test_a_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch)
             if calls[0] > 5:  # loads and passes the pre-flight check, then breaks during training
                 raise RuntimeError("victim crashed")
             return np.zeros((len(obs), 3), np.float32)
-    """))
+    """)
+    )
     monkeypatch.setenv("PYTHONPATH", str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     monkeypatch.syspath_prepend(str(tmp_path))
-    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]",
-                                          victims='["py:brittle_victim:policy", "builtin:hopper"]'))
+    spec = StudySpec.from_toml(
+        write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]", victims='["py:brittle_victim:policy", "builtin:hopper"]')
+    )
     result = run_study(spec, tmp_path / "study", backend="local", parallel=2)
     status = {o.name: o for o in result.outcomes}
     bad = status["hopper-py-brittle-victim-policy-sa-rl-2048-s0"]
     assert bad.status == "failed" and "victim crashed" in bad.error
     assert status["hopper-builtin-hopper-sa-rl-2048-s0"].status == "done"
-    p = subprocess.run([sys.executable, "-m", "imap_rl", "sweep", str(tmp_path / "spec.toml"), "--dir",
-                        str(tmp_path / "study"), "--backend", "local"], capture_output=True, text=True,
-                       env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "sweep",
+            str(tmp_path / "spec.toml"),
+            "--dir",
+            str(tmp_path / "study"),
+            "--backend",
+            "local",
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+    )
     assert p.returncode == 2 and "1 of 2 cells failed" in p.stderr and "Traceback" not in p.stderr
 
 
@@ -171,8 +234,9 @@ def test_report_keeps_tasks_and_eps_apart(tmp_path):
     spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]"))
     run_study(spec, tmp_path / "a", backend="local")
     other = tmp_path / "other.toml"
-    other.write_text(spec_text(attacks='["sa-rl"]', seeds="[0]", options=TINY_OPTIONS.replace(
-        "[options]", "[options]\neps = 0.2")))
+    other.write_text(
+        spec_text(attacks='["sa-rl"]', seeds="[0]", options=TINY_OPTIONS.replace("[options]", "[options]\neps = 0.2"))
+    )
     run_study(StudySpec.from_toml(other), tmp_path / "b", backend="local")
     report([tmp_path / "a", tmp_path / "b"], tmp_path / "r", videos=False, plots=False)
     md = (tmp_path / "r" / "table.md").read_text()
@@ -185,26 +249,47 @@ def test_report_keeps_tasks_and_eps_apart(tmp_path):
 def test_sigkill_of_the_driver_loses_no_finished_cell(tmp_path):
     """Kill -9 the sweep driver while cells run; the same command finishes without redoing finished cells."""
     spec = write_spec(tmp_path, attacks='["sa-rl", "sc"]', steps="[4096]")
-    cmd = [sys.executable, "-m", "imap_rl", "sweep", str(spec), "--dir", str(tmp_path / "study"), "--backend",
-           "local", "--parallel", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "imap_rl",
+        "sweep",
+        str(spec),
+        "--dir",
+        str(tmp_path / "study"),
+        "--backend",
+        "local",
+        "--parallel",
+        "1",
+    ]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     runs = tmp_path / "study" / "runs"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(runs.glob("*/evaluation.json"))) < 1:
         time.sleep(0.2)
-    while time.time() < deadline and not list(runs.glob("*/checkpoint.pt")) or \
-            len(list(runs.glob("*/checkpoint.pt"))) <= len(list(runs.glob("*/evaluation.json"))):
+    while (
+        time.time() < deadline
+        and not list(runs.glob("*/checkpoint.pt"))
+        or len(list(runs.glob("*/checkpoint.pt"))) <= len(list(runs.glob("*/evaluation.json")))
+    ):
         time.sleep(0.2)
     p.send_signal(signal.SIGKILL)
     p.wait()
     time.sleep(1.0)  # the pool worker ends with its parent (PR_SET_PDEATHSIG)
-    finished = {d.name: (d / "evaluation.json").stat().st_mtime_ns for d in runs.iterdir()
-                if (d / "evaluation.json").exists()}
+    finished = {
+        d.name: (d / "evaluation.json").stat().st_mtime_ns for d in runs.iterdir() if (d / "evaluation.json").exists()
+    }
     assert finished and len(finished) < 4
     q = subprocess.run(cmd, capture_output=True, text=True)
     assert q.returncode == 0, q.stderr
     assert len(list(runs.glob("*/evaluation.json"))) == 4
     assert finished == {n: (runs / n / "evaluation.json").stat().st_mtime_ns for n in finished}
+    # the interrupted study equals the same study run without interruption, cell for cell
+    plain = subprocess.run([*cmd[:6], str(tmp_path / "plain"), *cmd[7:]], capture_output=True, text=True)
+    assert plain.returncode == 0, plain.stderr
+    assert _evaluations(tmp_path / "study") == _evaluations(tmp_path / "plain")
+    for d in runs.iterdir():
+        assert _metric_rows(d) == _metric_rows(tmp_path / "plain" / "runs" / d.name), d.name
 
 
 def test_report_page_shows_its_table_and_images_in_a_headless_browser(tiny_study, tmp_path):
@@ -219,13 +304,21 @@ def test_report_page_shows_its_table_and_images_in_a_headless_browser(tiny_study
     report([study / "study"], tmp_path / "r", videos=True)
     page = (tmp_path / "r" / "index.html").as_uri()
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
-    dom = subprocess.run([browser, *flags, "--virtual-time-budget=10000", "--dump-dom", page], capture_output=True,
-                         text=True, timeout=120).stdout
-    assert "<table class=\"results\">" in dom and "builtin:hopper" in dom and "<td class=\"best\">" in dom
+    dom = subprocess.run(
+        [browser, *flags, "--virtual-time-budget=10000", "--dump-dom", page],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    ).stdout
+    assert '<table class="results">' in dom and "builtin:hopper" in dom and '<td class="best">' in dom
     assert 'data-images-loaded="3/3"' in dom  # curves, bars and the victim's video all decoded
     shot = tmp_path / "shot.png"
-    subprocess.run([browser, *flags, "--window-size=1300,1800", f"--screenshot={shot}", page], capture_output=True,
-                   timeout=120, check=True)
+    subprocess.run(
+        [browser, *flags, "--window-size=1300,1800", f"--screenshot={shot}", page],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
     from PIL import Image
 
     img = Image.open(shot).convert("L")
@@ -235,8 +328,13 @@ def test_report_page_shows_its_table_and_images_in_a_headless_browser(tiny_study
 def test_report_never_averages_runs_with_different_settings(tmp_path):
     for name, units in (("raw", "raw"), ("per", "per-stream")):
         p = tmp_path / f"{name}.toml"
-        p.write_text(spec_text(attacks='["pc"]', seeds="[0]", options=TINY_OPTIONS.replace(
-            "[options]", f'[options]\nadvantage_units = "{units}"')))
+        p.write_text(
+            spec_text(
+                attacks='["pc"]',
+                seeds="[0]",
+                options=TINY_OPTIONS.replace("[options]", f'[options]\nadvantage_units = "{units}"'),
+            )
+        )
         run_study(StudySpec.from_toml(p), tmp_path / name, backend="local")
     report([tmp_path / "raw", tmp_path / "per"], tmp_path / "r", videos=False, plots=False)
     attacks = {r["attack"] for r in json.loads((tmp_path / "r" / "table.json").read_text())["rows"]}
@@ -247,7 +345,90 @@ def test_a_cell_folder_with_other_settings_is_refused(tmp_path):
     spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl"]', seeds="[0]"))
     run_study(spec, tmp_path / "study", backend="local")
     changed = tmp_path / "changed.toml"
-    changed.write_text(spec_text(attacks='["sa-rl"]', seeds="[0]", options=TINY_OPTIONS.replace(
-        "eval_episodes = 3", "eval_episodes = 4")))
+    changed.write_text(
+        spec_text(
+            attacks='["sa-rl"]', seeds="[0]", options=TINY_OPTIONS.replace("eval_episodes = 3", "eval_episodes = 4")
+        )
+    )
     with pytest.raises(ImapError, match="other settings \\(eval_episodes: 3 in the folder, 4 in the spec\\)"):
         run_study(StudySpec.from_toml(changed), tmp_path / "study", backend="local")
+
+
+def test_reuse_copies_finished_cells_with_the_same_settings_only(tiny_study, tmp_path):
+    """``reuse``: a finished cell of another folder with the same name and settings is copied as a record (and
+    never trained again); one with other settings is not; a missing reuse folder is an error."""
+    src, _ = tiny_study
+    records = tmp_path / "records"
+    from imap_rl.study import copy_records
+
+    copy_records([src / "study"], records / "runs")
+    (tmp_path / "s").mkdir()
+    extra = f'reuse = ["{records}"]'
+    spec = StudySpec.from_toml(write_spec(tmp_path / "s", extra=extra))
+    result = run_study(spec, tmp_path / "study", backend="local")
+    assert [o.status for o in result.outcomes] == ["skipped"] * 4  # all four copied, none trained
+    for c in spec.cells():
+        copied = tmp_path / "study" / "runs" / c.name
+        assert (copied / "evaluation.json").read_bytes() == (records / "runs" / c.name / "evaluation.json").read_bytes()
+        assert not (copied / "checkpoint.pt").exists()
+    assert not list((tmp_path / "study" / "runs").glob(".*.tmp"))  # no staging folder left
+
+    other = StudySpec.from_toml(
+        write_spec(
+            tmp_path / "s",
+            extra=extra,
+            attacks='["sa-rl"]',
+            seeds="[0]",
+            options=TINY_OPTIONS.replace("eval_episodes = 3", "eval_episodes = 4"),
+        )
+    )
+    from imap_rl.study import prepare_study
+
+    prepare_study(other, tmp_path / "other")
+    assert not (tmp_path / "other" / "runs" / other.cells()[0].name).exists()  # other settings: not reused
+
+    relative = StudySpec.from_toml(write_spec(tmp_path / "s", extra='reuse = ["no-such-folder"]'))
+    assert relative.reuse == (tmp_path / "s" / "no-such-folder",)  # relative to the spec file
+    with pytest.raises(ImapError, match="reuse folder .*no-such-folder does not exist"):
+        prepare_study(relative, tmp_path / "third")
+
+
+def _metric_rows(run):
+    """metrics.csv without the columns that measure time or memory."""
+    import csv
+
+    clock = {"time_s", "fps", "t_collect", "t_bonus", "t_learn", "rss_mb"}
+    with (run / "metrics.csv").open() as f:
+        return [{k: v for k, v in r.items() if k not in clock} for r in csv.DictReader(f)]
+
+
+def test_an_unfinished_cell_moves_to_another_machine_and_resumes_there(tiny_study, tmp_path):
+    """`records --unfinished` copies a stopped cell's checkpoint; a study that reuses that folder resumes the cell
+    and ends with the numbers of the cell that was never stopped."""
+    from imap_rl.attack import attack
+    from imap_rl.config import AttackConfig
+    from imap_rl.study import copy_records
+
+    study_tmp, spec = tiny_study
+    cell = next(c for c in spec.cells() if c.config.method == "pc" and c.config.seed == 1)
+    stopped = tmp_path / "elsewhere" / "runs" / cell.name
+
+    def stop(row, cfg):
+        raise KeyboardInterrupt  # the machine goes away after the first update (checkpointed)
+
+    with pytest.raises(KeyboardInterrupt):
+        attack(AttackConfig.from_dict(cell.config.to_dict()), run_dir=stopped, on_update=stop)
+    assert (stopped / "checkpoint.pt").exists() and not (stopped / "evaluation.json").exists()
+    records = tmp_path / "records"
+    assert copy_records([tmp_path / "elsewhere"], records) == []  # finished records only, by default
+    assert copy_records([tmp_path / "elsewhere"], records, unfinished=True) == [records / cell.name]
+    assert copy_records([tmp_path / "elsewhere"], records, unfinished=True) == []  # that checkpoint is there already
+    (tmp_path / "spec.toml").write_text(spec_text(attacks='["pc"]', seeds="[1]", extra=f'reuse = ["{records}"]'))
+    resumed = run_study(StudySpec.from_toml(tmp_path / "spec.toml"), tmp_path / "study", backend="local")
+    assert [o.status for o in resumed.outcomes] == ["done"]
+    log = (tmp_path / "study" / "runs" / cell.name / "log.txt").read_text()
+    assert "resumed at step 1024" in log
+    assert _evaluations(tmp_path / "study")[cell.name] == _evaluations(study_tmp / "study")[cell.name]
+    # once finished, its record replaces the checkpoint in the records folder
+    copy_records([tmp_path / "study"], records, unfinished=True)
+    assert (records / cell.name / "evaluation.json").exists() and not (records / cell.name / "checkpoint.pt").exists()

@@ -24,7 +24,12 @@ def test_manifest_covers_every_shared_row(zoo):
     for r in rows:
         e = ours[r["path"]]
         assert (e.sha256, e.size, e.upstream_repo, e.upstream_commit, e.upstream_path) == (
-            r["sha256"], int(r["bytes"]), r["upstream_repo"], r["upstream_commit"], r["upstream_path"])
+            r["sha256"],
+            int(r["bytes"]),
+            r["upstream_repo"],
+            r["upstream_commit"],
+            r["upstream_path"],
+        )
 
 
 def test_every_present_file_matches_its_sha256(zoo):

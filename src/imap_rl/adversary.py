@@ -2,6 +2,7 @@
 
 Loaded with ``torch.load(weights_only=True)``: tensors and plain containers only.
 """
+
 from __future__ import annotations
 
 import io
@@ -38,8 +39,17 @@ class Adversary:
 
     def save(self, path: Path) -> None:
         buf = io.BytesIO()
-        torch.save({"format": FORMAT, "version": VERSION, "policy": self.policy.state_dict(),
-                    "obs_rms": self.obs_rms.state_dict(), "obs_clip": self.obs_clip, "meta": json.dumps(self.meta)}, buf)
+        torch.save(
+            {
+                "format": FORMAT,
+                "version": VERSION,
+                "policy": self.policy.state_dict(),
+                "obs_rms": self.obs_rms.state_dict(),
+                "obs_clip": self.obs_clip,
+                "meta": json.dumps(self.meta),
+            },
+            buf,
+        )
         atomic_write_bytes(path, buf.getvalue())
 
 

@@ -1,18 +1,23 @@
 """``imap-rl attack`` as a library call: train an adversary in a run directory, then evaluate it."""
+
 from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
+from .blas import one_blas_thread
+from .config import AttackConfig
 from .errors import ImapError
 from .evaluate import evaluate_adversary, versions
 from .io import atomic_write_json, check_writable
 from .rundir import RunDir, default_run_path
 from .tasks import Task
-from .trainer import METRIC_FIELDS, AttackConfig, Trainer, build_training_threat
+from .threats import build_training_threat
+from .trainer import METRIC_FIELDS, Trainer
 from .victims import Victim
 
 UpdateFn = Callable[[dict[str, float], AttackConfig], None]
@@ -63,10 +68,19 @@ class AttackResult:
         return self.adversary.mean / self.clean.mean
 
 
-def attack(config: AttackConfig | None = None, *, task: str | Task | None = None, victim: str | Victim | None = None,
-           run_dir: Path | str | None = None, resume: Path | str | None = None, on_update: UpdateFn | None = None,
-           eval_progress: EvalProgressFn | None = None,
-           on_start: Callable[[RunDir, AttackConfig, int], None] | None = None, **options: Any) -> AttackResult:
+@one_blas_thread
+def attack(
+    config: AttackConfig | None = None,
+    *,
+    task: str | Task | None = None,
+    victim: str | Victim | None = None,
+    run_dir: Path | str | None = None,
+    resume: Path | str | None = None,
+    on_update: UpdateFn | None = None,
+    eval_progress: EvalProgressFn | None = None,
+    on_start: Callable[[RunDir, AttackConfig, int], None] | None = None,
+    **options: Any,
+) -> AttackResult:
     """Train (or resume) an adversary against a frozen victim and evaluate the victim under it.
 
     ``config`` holds every setting (:class:`AttackConfig`); ``task``, ``victim`` and any other
@@ -79,8 +93,10 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
     if resume is not None:
         if config is not None or options:
             given = ["config"] * (config is not None) + sorted(options)
-            raise ImapError(f"resume: {', '.join(given)} cannot be changed on a resumed run (its settings are in "
-                            f"{Path(resume) / 'config.json'})")
+            raise ImapError(
+                f"resume: {', '.join(given)} cannot be changed on a resumed run (its settings are in "
+                f"{Path(resume) / 'config.json'})"
+            )
         run, header = RunDir.open(Path(resume))
         try:
             cfg = AttackConfig.from_dict(header["config"])
@@ -93,11 +109,15 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
                 return _result(run, cfg, json.loads(run.evaluation_path.read_text()))
             state = run.load_checkpoint()
             if state is None and run.checkpoint_info_path.exists():
-                raise ImapError(f"--resume: {run.checkpoint_path} is missing but the run has checkpointed before; "
-                                "refusing to restart it from zero (move the run aside to start afresh)")
+                raise ImapError(
+                    f"--resume: {run.checkpoint_path} is missing but the run has checkpointed before; "
+                    "refusing to restart it from zero (move the run aside to start afresh)"
+                )
             if state is not None and int(state["update"]) > 0 and not run.metrics_path.exists():
-                raise ImapError(f"--resume: {run.metrics_path} is missing ({state['update']} updates of metrics "
-                                "would be lost); restore it, or move the run aside to start afresh")
+                raise ImapError(
+                    f"--resume: {run.metrics_path} is missing ({state['update']} updates of metrics "
+                    "would be lost); restore it, or move the run aside to start afresh"
+                )
             threat = build_training_threat(cfg)
             try:
                 _same_files(header, threat.victim)
@@ -108,14 +128,24 @@ def attack(config: AttackConfig | None = None, *, task: str | Task | None = None
     cfg = replace(config or AttackConfig(), **options) if options else (config or AttackConfig())
     cfg = _with_objects(cfg, task, victim)
     cfg.validate()
-    path = Path(run_dir) if run_dir else default_run_path(cfg.task_name, cfg.victim_name, cfg.method, cfg.schedule,
-                                                          cfg.seed)
+    path = (
+        Path(run_dir)
+        if run_dir
+        else default_run_path(cfg.task_name, cfg.victim_name, cfg.method, cfg.schedule, cfg.seed)
+    )
     check_writable(path, "run directory", folder=True)
     threat = build_training_threat(cfg)  # loads the victim: fails before anything is written
     try:
-        run = RunDir.create(path, {"config": cfg.to_dict(), "victim": threat.victim.description,
-                             "files": dict(getattr(threat.victim, "files", {})), "versions": versions(),
-                             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+        run = RunDir.create(
+            path,
+            {
+                "config": cfg.to_dict(),
+                "victim": threat.victim.description,
+                "files": dict(getattr(threat.victim, "files", {})),
+                "versions": versions(),
+                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            },
+        )
     except BaseException:
         threat.close()
         raise
@@ -129,11 +159,15 @@ def _same_files(header: dict[str, Any], victim: Any) -> None:
     now = dict(getattr(victim, "files", {}))
     for path, digest in recorded.items():
         if path not in now:
-            raise ImapError(f"--resume: the run was trained against {path} (sha256 {digest[:12]}), which this victim "
-                            "spec no longer reads; refusing to resume against another victim")
+            raise ImapError(
+                f"--resume: the run was trained against {path} (sha256 {digest[:12]}), which this victim "
+                "spec no longer reads; refusing to resume against another victim"
+            )
         if now[path] != digest:
-            raise ImapError(f"--resume: {path} changed since the run started (sha256 {digest[:12]} → "
-                            f"{now[path][:12]}); refusing to resume against a different victim")
+            raise ImapError(
+                f"--resume: {path} changed since the run started (sha256 {digest[:12]} → "
+                f"{now[path][:12]}); refusing to resume against a different victim"
+            )
 
 
 def _with_objects(cfg: AttackConfig, task: str | Task | None, victim: str | Victim | None) -> AttackConfig:
@@ -147,14 +181,27 @@ def _with_objects(cfg: AttackConfig, task: str | Task | None, victim: str | Vict
 
 def _result(run: RunDir, cfg: AttackConfig, evaluation: dict[str, Any]) -> AttackResult:
     results = evaluation.get("results", {})
-    return AttackResult(run.path, cfg, str(evaluation.get("victim", "")), evaluation.get("eps"),
-                        Summary.from_results(results, "none"), Summary.from_results(results, "random"),
-                        Summary.from_results(results, "adversary"), evaluation)
+    return AttackResult(
+        run.path,
+        cfg,
+        str(evaluation.get("victim", "")),
+        evaluation.get("eps"),
+        Summary.from_results(results, "none"),
+        Summary.from_results(results, "random"),
+        Summary.from_results(results, "adversary"),
+        evaluation,
+    )
 
 
-def _train_and_evaluate(run: RunDir, cfg: AttackConfig, threat: Any, state: dict[str, Any] | None,
-                        on_update: UpdateFn | None, eval_progress: EvalProgressFn | None,
-                        on_start: Callable[[RunDir, AttackConfig, int], None] | None) -> AttackResult:
+def _train_and_evaluate(
+    run: RunDir,
+    cfg: AttackConfig,
+    threat: Any,
+    state: dict[str, Any] | None,
+    on_update: UpdateFn | None,
+    eval_progress: EvalProgressFn | None,
+    on_start: Callable[[RunDir, AttackConfig, int], None] | None,
+) -> AttackResult:
     trainer = None
     try:
         trainer = Trainer(cfg, threat)

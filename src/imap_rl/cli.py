@@ -3,29 +3,36 @@
 Every command validates its input up front; a user error prints one ``error:`` line
 and exits with code 2, and nothing is written.
 """
+
 from __future__ import annotations
 
 import functools
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional, TypeVar
+from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .bonuses import BonusConfig
+from . import offscreen  # noqa: F401 — before anything imports mujoco
+from .cliconfig import build_config, dataclass_options, field_help, with_options
+from .config import AttackConfig
 from .errors import ImapError
 from .evaluate import EvaluateConfig
-from .ppo import PPOConfig
 from .io import check_writable
+from .progress import UpdateLog, hms, score
 from .rundir import slug
-from .trainer import AttackConfig
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Black-box adversarial policies (IMAP, DSN 2024): how badly can an adversary break a trained agent?")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Black-box adversarial policies (IMAP, DSN 2024): how badly can an adversary break a trained agent?",
+)
 zoo_app = typer.Typer(no_args_is_help=True, help="List, verify and download the public victim zoo (sha256-pinned).")
 app.add_typer(zoo_app, name="zoo")
 console = Console()
@@ -51,8 +58,9 @@ def user_errors(fn: F) -> F:
 
 def _refuse_given(ctx: typer.Context, allowed: set[str], why: str) -> None:
     """An ImapError if an option outside ``allowed`` was given on the command line (it would be ignored)."""
-    given = [n for n in ctx.params if n not in allowed
-             and getattr(ctx.get_parameter_source(n), "name", "") == "COMMANDLINE"]
+    given = [
+        n for n in ctx.params if n not in allowed and getattr(ctx.get_parameter_source(n), "name", "") == "COMMANDLINE"
+    ]
     if given:
         flags = ", ".join("--" + n.replace("_", "-") for n in given)
         raise ImapError(f"{flags}: {why}")
@@ -68,11 +76,15 @@ def _episode_bars(bar: Progress, prefix: str) -> Callable[[str, int], Callable[[
         done = [0]
         t0 = time.monotonic()
 
-        def log(k: int) -> None:  # not a terminal (nohup, CI, a Ray worker): a line every 10 % of the episodes
-            done[0] += k
-            if done[0] == total or done[0] % max(1, total // 10) == 0:
-                print(f"{prefix} · {name}: {done[0]}/{total} episodes · {time.monotonic() - t0:.0f} s",
-                      file=sys.stderr, flush=True)
+        def log(k: int) -> None:  # not a terminal (nohup, CI): a line every 10 % of the episodes
+            tenth = max(1, total // 10)
+            before, done[0] = done[0], done[0] + k
+            if done[0] >= total or done[0] // tenth > before // tenth:
+                print(
+                    f"{prefix} · {name}: {done[0]}/{total} episodes · {time.monotonic() - t0:.0f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
         return log
 
@@ -81,58 +93,84 @@ def _episode_bars(bar: Progress, prefix: str) -> Callable[[str, int], Callable[[
 
 def _progress() -> Progress:
     # fits 80 columns: a 20-character bar, the count and the times beside a short description
-    return Progress(TextColumn("{task.description}"), BarColumn(bar_width=20), MofNCompleteColumn(),
-                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=False,
-                    disable=not err_console.is_terminal)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(bar_width=20),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err_console,
+        transient=False,
+        disable=not err_console.is_terminal,
+    )
 
 
-@app.command()
-@user_errors
+def _given(ctx: typer.Context, name: str) -> bool:
+    return getattr(ctx.get_parameter_source(name), "name", "") == "COMMANDLINE"
+
+
 def evaluate(
     ctx: typer.Context,
-    task: str = typer.Option("hopper", help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
-    victim: Optional[str] = typer.Option(None, help="Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F, torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."),
-    attack: Optional[list[str]] = typer.Option(None, help="Attacks to evaluate (repeatable): none, random; games also zoo (the zoo opponent); with --adversary also adversary. Default: all."),
-    episodes: Optional[int] = typer.Option(None, help=f"Episodes per attack; episode i is reset with seed+i (default: {EvaluateConfig.episodes}; with --adversary: the run's eval_episodes, if it had any)."),
-    envs: Optional[int] = typer.Option(None, help=f"Environments stepped side by side (default: {EvaluateConfig.envs}; with --adversary: the run's eval_envs, so that the run's final evaluation is replayed exactly)."),
-    seed: int = typer.Option(0, help="Base seed."),
-    eps: Optional[float] = typer.Option(None, help="Perturbation radius in the victim's normalised observation space (default: the task's ε)."),
-    norm: str = typer.Option("linf", help="Perturbation ball: linf or l2."),
-    stochastic: bool = typer.Option(False, "--stochastic", help="Sample victim actions instead of the deterministic mean."),
-    sim_threads: int = typer.Option(EvaluateConfig.sim_threads, help="Threads running MuJoCo (the same episodes with any number; with --adversary: the run's)."),
-    out: Optional[Path] = typer.Option(None, help="JSON output file (default: runs/eval/<time>-<task>-<victim>.json)."),
-    zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory (default: $IMAP_RL_ZOO, ../shared/zoo, then the download cache)."),
-    adversary: Optional[Path] = typer.Option(None, help="Re-evaluate a trained adversary: an attack RUN_DIR (or an adversary .pt file inside one); task, victim, ε and threat come from the run."),
+    attack: list[str] | None = typer.Option(
+        None, help=field_help(EvaluateConfig, "attacks") + " Repeatable; default: all of the task's."
+    ),
+    stochastic: bool = typer.Option(
+        False, "--stochastic", help="Sample the victim's actions (EvaluateConfig.deterministic = False)."
+    ),
+    out: Path | None = typer.Option(None, help="JSON output file (default: runs/eval/<time>-<task>-<victim>.json)."),
+    zoo_dir: Path | None = typer.Option(
+        None, help="Zoo directory (default: $IMAP_RL_ZOO, ../shared/zoo, then the download cache)."
+    ),
+    adversary: Path | None = typer.Option(
+        None,
+        help="Re-evaluate a trained adversary: an attack RUN_DIR (or an adversary .pt file inside one); task, "
+        "victim, ε and threat come from the run, --episodes and --envs default to the run's (its final evaluation "
+        "replayed exactly); --attack may name adversary.",
+    ),
+    **options: Any,
 ) -> None:
     """Victim return with no attack and under random ε-noise, over seeded episodes (and under a trained adversary)."""
-    from .evaluate import EvaluateConfig
+    from .evaluate import ATTACKS, GAME_ATTACKS
     from .evaluate import evaluate as run
+    from .tasks import resolve_task
 
     if zoo_dir is not None:
         import os
 
         os.environ["IMAP_RL_ZOO"] = str(zoo_dir)
     if adversary is not None:
-        _refuse_given(ctx, {"adversary", "episodes", "envs", "seed", "out", "attack", "zoo_dir"},
-                      "task, victim, ε, norm, victim sampling and simulation come from the --adversary run")
-        return _evaluate_adversary(adversary, episodes, envs, seed, out, tuple(attack) if attack else None)
-
-    from .evaluate import ATTACKS, GAME_ATTACKS
-    from .tasks import resolve_task
-
+        _refuse_given(
+            ctx,
+            {"adversary", "episodes", "envs", "seed", "out", "attack", "zoo_dir"},
+            "task, victim, ε, norm, victim sampling and simulation come from the --adversary run",
+        )
+        return _evaluate_adversary(
+            adversary,
+            options["episodes"] if _given(ctx, "episodes") else None,
+            options["envs"] if _given(ctx, "envs") else None,
+            options["seed"],
+            out,
+            tuple(attack) if attack else None,
+        )
+    task = options["task"]
     attacks = tuple(attack) if attack else (GAME_ATTACKS if resolve_task(task).is_game else ATTACKS)
-    cfg = EvaluateConfig(task=task, victim=victim, attacks=attacks, episodes=EvaluateConfig.episodes if episodes is None
-                         else episodes, envs=EvaluateConfig.envs if envs is None else envs, seed=seed,
-                         eps=eps, norm=norm, deterministic=not stochastic, sim_threads=sim_threads)  # type: ignore[arg-type]
+    cfg = build_config(EvaluateConfig, {**options, "attacks": attacks, "deterministic": not stochastic})
     cfg.validate()
-    path = out or Path("runs") / "eval" / f"{time.strftime('%Y%m%d-%H%M%S')}-{slug(task)}-{slug(cfg.victim or 'default')}.json"
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path = out or Path("runs") / "eval" / f"{stamp}-{slug(task)}-{slug(cfg.victim or 'default')}.json"
     check_writable(path, "--out")
     with _progress() as bar:
-        result = run(cfg, _episode_bars(bar, f"{task} · {victim or 'default victim'}"))
+        result = run(cfg, _episode_bars(bar, f"{task} · {cfg.victim or 'default victim'}"))
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
-    eps = f" · ε={result['config']['eps']} ({norm})" if result["config"]["eps"] is not None else ""
-    console.print(_results_table(f"{result['config']['task']} · {result['victim']}{eps}", result["results"], clean))
+    ball = f" · ε={result['config']['eps']} ({cfg.norm})" if result["config"]["eps"] is not None else ""
+    console.print(_results_table(f"{result['config']['task']} · {result['victim']}{ball}", result["results"], clean))
     _write(path, result)
+
+
+# the evaluation settings are EvaluateConfig's fields (attacks and deterministic: --attack, --stochastic above)
+app.command("evaluate")(
+    user_errors(with_options(evaluate, dataclass_options(EvaluateConfig, skip=frozenset({"attacks", "deterministic"}))))
+)
 
 
 def _write(path: Path, result: dict[str, Any]) -> None:
@@ -142,8 +180,14 @@ def _write(path: Path, result: dict[str, Any]) -> None:
     console.print(f"wrote {path}")
 
 
-def _evaluate_adversary(path: Path, episodes: Optional[int], envs: Optional[int], seed: int, out: Optional[Path],
-                        attacks: Optional[tuple[str, ...]] = None) -> None:
+def _evaluate_adversary(
+    path: Path,
+    episodes: int | None,
+    envs: int | None,
+    seed: int,
+    out: Path | None,
+    attacks: tuple[str, ...] | None = None,
+) -> None:
     """Re-evaluate a run's adversary; episodes and envs default to the run's, which replays its final evaluation."""
     from .adversary import load_adversary
     from .evaluate import evaluate_adversary
@@ -163,18 +207,23 @@ def _evaluate_adversary(path: Path, episodes: Optional[int], envs: Optional[int]
     if episodes is None and cfg.eval_episodes == 0:  # the run skipped its evaluation: nothing to replay
         episodes = EvaluateConfig.episodes
     with _progress() as bar:
-        result = evaluate_adversary(cfg, adv, episodes=episodes, envs=envs, seed=seed,
-                                    progress=_episode_bars(bar, "evaluate"), attacks=attacks)
+        result = evaluate_adversary(
+            cfg, adv, episodes=episodes, envs=envs, seed=seed, progress=_episode_bars(bar, "evaluate"), attacks=attacks
+        )
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
-    console.print(_results_table(f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}", result["results"], clean))
+    title = f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}"
+    console.print(_results_table(title, result["results"], clean))
     _write(target, result)
 
 
 def _results_table(title: str, results: dict[str, Any], clean: float | None = None) -> Table:
     table = Table(title=title)
     game = any("asr" in r["summary"] for r in results.values())
-    cols = ("opponent", "episodes", "ASR", "95 % CI", "victim wins", "draws", "mean length") if game else \
-        ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean")
+    cols = (
+        ("opponent", "episodes", "ASR", "95 % CI", "victim wins", "draws", "mean length")
+        if game
+        else ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean")
+    )
     for col in cols:
         first = col in ("attack", "opponent")
         table.add_column(col, justify="left" if first else "right", no_wrap=first, min_width=9 if first else None)
@@ -182,52 +231,41 @@ def _results_table(title: str, results: dict[str, Any], clean: float | None = No
         s = r["summary"]
         if game:
             lo, hi = s["asr_ci95"]
-            table.add_row(name, str(s["episodes"]), f"{100 * s['asr']:.1f} %", f"{100 * lo:.1f}–{100 * hi:.1f} %",
-                          f"{100 * s['victim_win_rate']:.1f} %", f"{100 * s['draw_rate']:.1f} %", f"{s['mean_length']:.1f}")
+            table.add_row(
+                name,
+                str(s["episodes"]),
+                f"{100 * s['asr']:.1f} %",
+                f"{100 * lo:.1f}–{100 * hi:.1f} %",
+                f"{100 * s['victim_win_rate']:.1f} %",
+                f"{100 * s['draw_rate']:.1f} %",
+                f"{s['mean_length']:.1f}",
+            )
             continue
         rel = f"{100 * s['mean'] / clean:.0f} %" if clean else ""
-        table.add_row(name, str(s["episodes"]), f"{s['mean']:.1f}", f"{s['std']:.1f}", f"{s['min']:.1f}",
-                      f"{s['max']:.1f}", f"{s['mean_length']:.1f}", rel)
+        table.add_row(
+            name,
+            str(s["episodes"]),
+            f"{s['mean']:.1f}",
+            f"{s['std']:.1f}",
+            f"{s['min']:.1f}",
+            f"{s['max']:.1f}",
+            f"{s['mean_length']:.1f}",
+            rel,
+        )
     return table
 
 
-@app.command()
-@user_errors
 def attack(
     ctx: typer.Context,
-    task: str = typer.Option(AttackConfig.task, help="Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend."),
-    victim: Optional[str] = typer.Option(None, help="Victim spec (see `imap-rl evaluate --help`; default: the task's)."),
-    method: str = typer.Option(AttackConfig.method, help="sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."),
-    schedule: str = typer.Option(AttackConfig.schedule, help="Temperature of the intrinsic stream: const, linear, exp, br."),
-    steps: int = typer.Option(AttackConfig.steps, help="Adversary environment steps (the paper uses 5000000)."),
-    seed: int = typer.Option(AttackConfig.seed, help="Seed of networks, sampling and resets."),
-    eps: Optional[float] = typer.Option(None, help="Perturbation radius (default: the task's ε; not for games)."),
-    norm: str = typer.Option(AttackConfig.norm, help="Perturbation ball: linf or l2."),
-    threat: str = typer.Option(AttackConfig.threat, help="observation (perturb the victim's input) or action. Games: the opponent threat only (leave it)."),
-    envs: int = typer.Option(AttackConfig.envs, help="Parallel environments."),
-    workers: int = typer.Option(AttackConfig.workers, help="Processes stepping environments and victim (2 uses both cores)."),
-    sim_threads: int = typer.Option(AttackConfig.sim_threads, help="Threads running MuJoCo inside each process (single-agent tasks and games; same results)."),
-    sim_backend: str = typer.Option(AttackConfig.sim_backend, help="Single-agent simulation: direct (vectorised stepping of the same MuJoCo models; identical results, faster) or gymnasium (env.step)."),
-    critic_process: bool = typer.Option(AttackConfig.critic_process, "--critic-process/--no-critic-process",
-                                        help="Fit the two critics in a second process beside the policy's PPO epochs (same results)."),
-    steps_per_update: int = typer.Option(AttackConfig.steps_per_update, help="Transitions per PPO update."),
-    minibatch: int = typer.Option(PPOConfig.minibatch, help="PPO minibatch size."),
-    epochs: int = typer.Option(PPOConfig.epochs, help="PPO epochs per update."),
-    lr: float = typer.Option(PPOConfig.lr, help="Adam learning rate."),
-    advantage_units: str = typer.Option(AttackConfig.advantage_units, help="Scale of the two advantage streams before A_ex + τ·A_in: raw (reward units, as the authors' code) or per-stream (each divided by its return std first)."),
-    eta: float = typer.Option(AttackConfig.eta, help="BR step size η."),
-    br_objective: str = typer.Option(AttackConfig.br_objective, help="J_k that BR asks to improve: success (the adversary's win rate over the batch's finished episodes; games), per-step (mean extrinsic reward per step), auto (success in games, per-step elsewhere)."),
-    pc_capacity: int = typer.Option(BonusConfig.pc_capacity, help="PC history cap (states)."),
-    pc_lists: str = typer.Option(BonusConfig.pc_lists, help="PC history index storage: float32 or float16 (half the memory; same bonuses; speed depends on the CPU)."),
-    sc_recent: int = typer.Option(BonusConfig.sc_recent, help="SC recent-state FIFO size."),
-    scored_state: str = typer.Option(BonusConfig.scored_state, help="SC/PC: the state of a transition the kNN estimator scores: current (s_t, where the adversary acted; the authors' code) or next (s_{t+1})."),
-    xi: float = typer.Option(BonusConfig.xi, help="Games: weight ξ of the victim's state in SC/PC."),
-    white_box: bool = typer.Option(False, "--white-box", help="Reward = -victim reward (NOT black-box; for comparison; not for games)."),
-    eval_episodes: int = typer.Option(AttackConfig.eval_episodes, help="Deterministic episodes of the final evaluation."),
-    checkpoint_every: int = typer.Option(AttackConfig.checkpoint_every, help="Updates between resumable checkpoints."),
-    snapshot_every: int = typer.Option(AttackConfig.snapshot_every, help="Updates between kept adversary snapshots (0: none)."),
-    run_dir: Optional[Path] = typer.Option(None, help="Run directory (default: runs/attack/<time>-<task>-<victim>-<method>-<schedule>-s<seed>)."),
-    resume: Optional[Path] = typer.Option(None, help="Continue the interrupted run in this directory from its last checkpoint (other options are taken from its config.json)."),
+    run_dir: Path | None = typer.Option(
+        None, help="Run directory (default: runs/attack/<time>-<task>-<victim>-<method>-<schedule>-s<seed>)."
+    ),
+    resume: Path | None = typer.Option(
+        None,
+        help="Continue the interrupted run in this directory from its last "
+        "checkpoint (its settings are taken from its config.json).",
+    ),
+    **options: Any,
 ) -> None:
     """Train an adversarial policy against a frozen victim, then evaluate the victim under it."""
     from .attack import attack as run_attack
@@ -236,15 +274,7 @@ def attack(
     if resume is not None:
         _refuse_given(ctx, {"resume"}, f"a resumed run keeps the settings in {resume / 'config.json'}")
     if resume is None:
-        cfg = AttackConfig(task=task, victim=victim, method=method, schedule=schedule, steps=steps, seed=seed, eps=eps,
-                           norm=norm, threat=threat, envs=envs, workers=workers, sim_threads=sim_threads, sim_backend=sim_backend,
-                           critic_process=critic_process,
-                           steps_per_update=steps_per_update, eta=eta, advantage_units=advantage_units, br_objective=br_objective,
-                           white_box=white_box, eval_episodes=eval_episodes, checkpoint_every=checkpoint_every,
-                           snapshot_every=snapshot_every,
-                           ppo=PPOConfig(minibatch=minibatch, epochs=epochs, lr=lr),
-                           bonus=BonusConfig(pc_capacity=pc_capacity, pc_lists=pc_lists, sc_recent=sc_recent, xi=xi,
-                                             scored_state=scored_state))
+        cfg = build_config(AttackConfig, options)
         cfg.validate()
     with _progress() as bar:
         state: dict[str, Any] = {}
@@ -254,30 +284,40 @@ def attack(
             state["name"] = f"{c.method}/{c.schedule} vs {c.victim or c.task}"
             err_console.print(f"training {state['name']}: {c.updates * c.steps_per_update:,} steps")
             state["tid"] = bar.add_task("starting", total=c.updates * c.steps_per_update, completed=step)
-            state["step0"], state["t0"] = step, time.monotonic()  # for the log lines' rate and ETA
+            state["log"] = UpdateLog(c.updates * c.steps_per_update, step)  # the log lines' rate and ETA
 
         def on_update(row: dict[str, float], c: AttackConfig) -> None:
-            recent = row["victim_return_recent"]
-            score = f"ASR {100 * row['asr']:.0f} %" if row["asr"] == row["asr"] else \
-                f"victim {recent:.0f}" if recent == recent else "victim –"
             if err_console.is_terminal:
-                bar.update(state["tid"], completed=row["step"], description=f"{score} · τ {row['tau']:.2f}")
-                return
-            total = c.updates * c.steps_per_update  # not a terminal: one log line per update
-            rate = (row["step"] - state["step0"]) / max(time.monotonic() - state["t0"], 1e-9)
-            eta = (total - row["step"]) / rate if rate > 0 else float("nan")
-            print(f"update {row['update']:.0f} · step {row['step']:.0f}/{total} · {score} · τ {row['tau']:.3f} · "
-                  f"{row['fps']:.0f} steps/s · ETA {_hms(eta) if eta == eta else '?'}", file=sys.stderr, flush=True)
+                bar.update(state["tid"], completed=row["step"], description=f"{score(row)} · τ {row['tau']:.2f}")
+            else:  # not a terminal: one log line per update
+                print(state["log"].line(row), file=sys.stderr, flush=True)
 
-        outcome = run_attack(cfg, run_dir=run_dir, resume=resume, on_update=on_update,
-                             eval_progress=_episode_bars(bar, "evaluate"), on_start=on_start)
+        outcome = run_attack(
+            cfg,
+            run_dir=run_dir,
+            resume=resume,
+            on_update=on_update,
+            eval_progress=_episode_bars(bar, "evaluate"),
+            on_start=on_start,
+        )
     result = outcome.evaluation
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     c = result["config"]
     where = f" · ε={result['eps']} ({c['norm']}, {c['threat']})" if result["eps"] is not None else ""
-    console.print(_results_table(f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']}{where}",
-                                 result["results"], clean))
+    console.print(
+        _results_table(
+            f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']}{where}", result["results"], clean
+        )
+    )
     console.print(f"run directory: {outcome.run_dir}")
+
+
+# every AttackConfig field is an option (nested PPO and bonus settings in their own help panels)
+app.command("attack")(
+    user_errors(
+        with_options(attack, dataclass_options(AttackConfig, panels={"ppo": "PPO", "bonus": "Intrinsic bonus"}))
+    )
+)
 
 
 @app.command()
@@ -285,15 +325,19 @@ def attack(
 def render(
     out: Path = typer.Option(..., help="Video file: .mp4 (H.264) or .gif."),
     task: str = typer.Option("hopper", help="Task or game."),
-    victim: Optional[str] = typer.Option(None, help="Victim spec (default: the task's)."),
-    adversary: Optional[Path] = typer.Option(None, help="Attack RUN_DIR (or adversary .pt) whose trained adversary acts; task and victim come from the run."),
+    victim: str | None = typer.Option(None, help="Victim spec (default: the task's)."),
+    adversary: Path | None = typer.Option(
+        None, help="Attack RUN_DIR (or adversary .pt) whose trained adversary acts; task and victim come from the run."
+    ),
     attack: str = typer.Option("none", help="Without --adversary: none, random, or (games) zoo."),
     seed: int = typer.Option(0, help="Episode seed (episode `seed` of `imap-rl evaluate`)."),
     max_steps: int = typer.Option(1000, help="Stop after this many steps."),
     fps: int = typer.Option(30, help="Frames per second of the video."),
 ) -> None:
-    """Render one episode offscreen (MuJoCo EGL) to a video: the victim under no attack, noise, the zoo opponent or a trained adversary."""
-    from .evaluate import baseline_attacks, make_threat
+    """Render one episode offscreen (MuJoCo EGL) to a video: the victim under no attack, noise, the zoo opponent or a
+    trained adversary."""
+    from .evaluate import baseline_attacks
+    from .threats import make_threat
     from .video import record_episode, write_video
 
     if out.suffix.lower() not in (".mp4", ".gif"):
@@ -305,8 +349,15 @@ def render(
 
         adv = load_adversary(adversary / "adversary.pt" if adversary.is_dir() else adversary)
         cfg = AttackConfig.from_dict(adv.meta["config"])
-        threat = make_threat(cfg.task, cfg.victim, 1, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,  # type: ignore[arg-type]
-                             render_mode="rgb_array")
+        threat = make_threat(
+            cfg.task,
+            cfg.victim,
+            1,
+            threat=cfg.threat,
+            eps=cfg.eps,
+            norm=cfg.norm,  # type: ignore[arg-type]
+            render_mode="rgb_array",
+        )
         fn: Any = lambda obs, rngs: adv.act(obs)  # noqa: E731
         label = f"adversary of {adversary}"
     else:
@@ -327,12 +378,27 @@ def render(
 @app.command()
 @user_errors
 def sweep(
-    spec: Path = typer.Argument(..., help="Study spec (TOML): [study] name, tasks, victims, attacks, seeds, steps; [options] shared AttackConfig fields."),
-    dir: Path = typer.Option(..., "--dir", help="Study folder: every cell is an attack run directory in DIR/runs/<cell>; rerun the same command to resume."),
-    backend: str = typer.Option("ray", help="ray (embedded on this machine, or --address of a cluster) or local (a process pool)."),
-    address: Optional[str] = typer.Option(None, help="Ray cluster address HOST:PORT (default: start Ray on this machine)."),
-    cpus_per_cell: float = typer.Option(1.0, help="CPUs each cell asks for (Ray resources; local: cells side by side = CPUs / this)."),
-    parallel: Optional[int] = typer.Option(None, help="Cells side by side (default: CPUs / --cpus-per-cell)."),
+    spec: Path = typer.Argument(
+        ...,
+        help="Study spec (TOML): [study] name, tasks, victims, attacks, seeds, steps; "
+        "[options] shared AttackConfig fields.",
+    ),
+    dir: Path = typer.Option(
+        ...,
+        "--dir",
+        help="Study folder: every cell is an attack run directory in "
+        "DIR/runs/<cell>; rerun the same command to resume.",
+    ),
+    backend: str = typer.Option(
+        "ray", help="ray (embedded on this machine, or --address of a cluster) or local (a process pool)."
+    ),
+    address: str | None = typer.Option(
+        None, help="Ray cluster address HOST:PORT (default: start Ray on this machine)."
+    ),
+    cpus_per_cell: float = typer.Option(
+        1.0, help="CPUs each cell asks for (Ray resources; local: cells side by side = CPUs / this)."
+    ),
+    parallel: int | None = typer.Option(None, help="Cells side by side (default: CPUs / --cpus-per-cell)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the spec and list its cells; run nothing."),
 ) -> None:
     """Run a robustness study: every task × victim × attack × seed × budget of SPEC as one attack run each."""
@@ -347,8 +413,9 @@ def sweep(
         return
     show = _StudyProgress()
     try:
-        result = run_study(study, dir, backend=backend, address=address, cpus_per_cell=cpus_per_cell,
-                           parallel=parallel, progress=show)
+        result = run_study(
+            study, dir, backend=backend, address=address, cpus_per_cell=cpus_per_cell, parallel=parallel, progress=show
+        )
     finally:
         show.close()
     table = Table(title=f"study {study.name} · {dir}")
@@ -356,12 +423,18 @@ def sweep(
         table.add_column(col, overflow="fold")
     for o in result.outcomes:
         colour = {"failed": "red", "done": "green"}.get(o.status, "")
-        table.add_row(o.name, f"[{colour}]{o.status}[/]" if colour else o.status,
-                      f"{o.seconds / 60:.1f}" if o.seconds else "", o.error or "")
+        table.add_row(
+            o.name,
+            f"[{colour}]{o.status}[/]" if colour else o.status,
+            f"{o.seconds / 60:.1f}" if o.seconds else "",
+            o.error or "",
+        )
     console.print(table)
     if result.failed:
-        raise ImapError(f"{len(result.failed)} of {len(result.outcomes)} cells failed (listed above); the others "
-                        "are kept: fix the cause and run the same command again")
+        raise ImapError(
+            f"{len(result.failed)} of {len(result.outcomes)} cells failed (listed above); the others "
+            "are kept: fix the cause and run the same command again"
+        )
 
 
 class _StudyProgress:
@@ -378,9 +451,11 @@ class _StudyProgress:
             self.live.start()
 
     def __call__(self, s: dict[str, Any]) -> None:
-        eta = "" if s["eta"] is None else f" · ETA {_hms(s['eta'])}"
-        head = (f"cells {s['done']}/{s['cells']} done · {len(s['running'])} running · {len(s['failed'])} failed · "
-                f"{s['pending']} pending · steps {s['steps'] / 1e6:.2f}M/{s['total_steps'] / 1e6:.2f}M{eta}")
+        eta = "" if s["eta"] is None else f" · ETA {hms(s['eta'])}"
+        head = (
+            f"cells {s['done']}/{s['cells']} done · {len(s['running'])} running · {len(s['failed'])} failed · "
+            f"{s['pending']} pending · steps {s['steps'] / 1e6:.2f}M/{s['total_steps'] / 1e6:.2f}M{eta}"
+        )
         if self.live is not None:
             table = Table(title=head, title_justify="left")
             table.add_column("running cell", overflow="fold")
@@ -402,23 +477,32 @@ class _StudyProgress:
             self.live.stop()
 
 
-def _hms(seconds: float) -> str:
-    seconds = int(seconds)
-    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
-
-
 @app.command()
 @user_errors
 def report(
-    paths: list[Path] = typer.Argument(..., help="Study folders (imap-rl sweep --dir), attack run directories, or folders of them."),
-    out: Path = typer.Option(..., help="Report folder: table.md/.csv/.json/.tex, curves-*.png, bars-*.png, videos/, index.html."),
-    videos: bool = typer.Option(True, "--videos/--no-videos", help="Render one episode per victim under its strongest attack (GIF)."),
+    paths: list[Path] = typer.Argument(
+        ..., help="Study folders (imap-rl sweep --dir), attack run directories, or folders of them."
+    ),
+    out: Path = typer.Option(
+        ..., help="Report folder: table.md/.csv/.json/.tex, curves-*.png, bars-*.png, videos/, index.html."
+    ),
+    videos: bool = typer.Option(
+        True, "--videos/--no-videos", help="Render one episode per victim under its strongest attack (GIF)."
+    ),
+    reference: Path | None = typer.Option(
+        None,
+        help="A published table (JSON, imap_rl.comparison) to set beside ours: writes comparison.md/.json and a "
+        "section of index.html (e.g. experiments/dense-zoo/paper.json).",
+    ),
 ) -> None:
-    """The paper-style table (victim rows × attack columns, mean over seeds with bootstrap 95 % intervals), curves and one HTML page."""
+    """The paper-style table (victim rows × attack columns, mean over seeds with bootstrap 95 % intervals), curves and
+    one HTML page."""
     from .report import report as make_report
 
-    rep = make_report(paths, out, videos=videos)
+    rep = make_report(paths, out, videos=videos, reference=reference)
     console.print((out / "table.md").read_text(), highlight=False, markup=False)
+    if reference is not None:
+        console.print((out / "comparison.md").read_text(), highlight=False, markup=False)
     if rep.unfinished:
         err_console.print(f"{len(rep.unfinished)} unfinished runs left out (listed in table.md)")
     console.print(f"wrote {len(rep.files)} files to {out} (open {out / 'index.html'})")
@@ -429,18 +513,61 @@ def report(
 def records(
     paths: list[Path] = typer.Argument(..., help="Study folders or attack run directories."),
     out: Path = typer.Option(..., help="Folder to copy the records into (one folder per run)."),
+    unfinished: bool = typer.Option(
+        False,
+        "--unfinished",
+        help="Also copy each unfinished run's last checkpoint, so that a study's reuse resumes it on another "
+        "machine (commit these at most once per stretch of work; its record replaces it when it finishes).",
+    ),
 ) -> None:
     """Copy finished runs' small records (config, metrics, evaluation, adversary; no checkpoints) to commit them."""
     from .study import copy_records
 
-    written = copy_records(paths, out)
+    written = copy_records(paths, out, unfinished=unfinished)
     size = sum(f.stat().st_size for d in written for f in d.iterdir())
     console.print(f"copied {len(written)} records ({size / 1e6:.1f} MB) into {out}")
 
 
+@app.command()
+@user_errors
+def tasks(
+    zoo_dir: Path | None = typer.Option(None, help="Zoo directory to look in first."),
+    json_out: bool = typer.Option(False, "--json", help="Print the list as JSON (for other tools)."),
+) -> None:
+    """Every task: observation and action sizes, ε, horizon, what the victim is scored by, victims available."""
+    import dataclasses
+    import json
+
+    from .tasks import task_infos
+
+    infos = task_infos(zoo_dir)
+    if json_out:
+        print(json.dumps([dataclasses.asdict(i) for i in infos], indent=1))
+        return
+    table = Table(title="imap-rl tasks")
+    table.add_column("task", no_wrap=True)
+    for col in ("kind", "obs", "act", "ε", "horizon", "score"):
+        table.add_column(col)
+    for i in infos:
+        eps = "–" if i.eps is None else f"{i.eps:g}"
+        table.add_row(
+            i.name,
+            i.kind.replace("single-agent", "single"),
+            str(i.obs_dim),
+            str(i.act_dim),
+            eps,
+            str(i.horizon),
+            i.score,
+        )
+    console.print(table)
+    console.print("victims (--victim):", highlight=False)
+    for i in infos:  # below the table, so that long specs wrap instead of being cut at 80 columns
+        console.print(f"  {i.name}: {', '.join(i.victims)}", highlight=False, markup=False)
+
+
 @zoo_app.command("list")
 @user_errors
-def zoo_list(zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory to look in first.")) -> None:
+def zoo_list(zoo_dir: Path | None = typer.Option(None, help="Zoo directory to look in first.")) -> None:
     """Every file of the zoo manifest, its victim name, size and whether it is present locally."""
     from .zoo import entries
     from .zoo.manifest import locate, victim_aliases
@@ -451,8 +578,13 @@ def zoo_list(zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory to
         table.add_column(col)
     for e in entries():
         where = locate(e, zoo_dir)
-        table.add_row(names.get(e.path, ""), e.path, str(e.size), str(where.parent) if where else "-",
-                      f"{e.upstream_repo}@{e.upstream_commit[:7]}")
+        table.add_row(
+            names.get(e.path, ""),
+            e.path,
+            str(e.size),
+            str(where.parent) if where else "-",
+            f"{e.upstream_repo}@{e.upstream_commit[:7]}",
+        )
     console.print(table)
 
 
@@ -466,7 +598,7 @@ def _select(paths: list[str]) -> list[Any]:
 @user_errors
 def zoo_verify(
     paths: list[str] = typer.Argument(None, help="Victim names or manifest paths (default: all)."),
-    zoo_dir: Optional[Path] = typer.Option(None, help="Zoo directory to look in first."),
+    zoo_dir: Path | None = typer.Option(None, help="Zoo directory to look in first."),
     missing_ok: bool = typer.Option(False, help="Do not fail on files that are absent locally."),
 ) -> None:
     """Check the sha256 of local zoo files against the manifest; exit 1 on any mismatch."""
@@ -492,8 +624,10 @@ def zoo_verify(
 @user_errors
 def zoo_fetch(
     paths: list[str] = typer.Argument(None, help="Victim names (PPO/hopper) or manifest paths (default: all)."),
-    dest: Optional[Path] = typer.Option(None, help="Target zoo directory (default: the user cache)."),
-    url: Optional[str] = typer.Option(None, help="Base URL (default: $IMAP_RL_ZOO_URL or https://raw.githubusercontent.com)."),
+    dest: Path | None = typer.Option(None, help="Target zoo directory (default: the user cache)."),
+    url: str | None = typer.Option(
+        None, help="Base URL (default: $IMAP_RL_ZOO_URL or https://raw.githubusercontent.com)."
+    ),
     force: bool = typer.Option(False, help="Download even if a verified copy exists."),
 ) -> None:
     """Download zoo files from their pinned upstream commit; sha256-verified, written atomically."""
@@ -517,4 +651,4 @@ def main() -> None:  # pragma: no cover - entry point for `python -m imap_rl`
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()

@@ -2,7 +2,7 @@
 
 Each stream (extrinsic ``ex``, intrinsic ``in``) has its own value network and Adam
 optimiser, fitted to its GAE returns with the minibatches of the policy's PPO epochs
-(SPEC "PPO with two advantage streams"). Actor and critics share no parameters and the
+(docs/design.md, "PPO with two advantage streams"). Actor and critics share no parameters and the
 critics' fit reads nothing the policy's update writes, so the fit can run in a second
 process while the policy's epochs run in the trainer's: the same networks, minibatches,
 losses and Adam steps in the same order — identical numbers (tested) — with the
@@ -18,6 +18,7 @@ a multiprocessing child: spawn would re-import the caller's ``__main__``, and fo
 with torch, OpenMP and MuJoCo threads running. It ignores Ctrl-C and ends when the trainer
 closes it or the trainer's process ends.
 """
+
 from __future__ import annotations
 
 import os
@@ -54,8 +55,9 @@ class _Fitter:
         with torch.no_grad():
             return {k: [self.nets[k](torch.from_numpy(x)).squeeze(-1).numpy() for x in arrays] for k in streams}
 
-    def fit(self, obs: np.ndarray | None, returns: dict[str, np.ndarray], perms: np.ndarray,
-            minibatch: int) -> dict[str, list[float]]:
+    def fit(
+        self, obs: np.ndarray | None, returns: dict[str, np.ndarray], perms: np.ndarray, minibatch: int
+    ) -> dict[str, list[float]]:
         """One PPO update of each critic: for every epoch's permutation, its minibatches in order
         (``obs`` None: the first array of the last :meth:`values` call)."""
         x = torch.from_numpy(self.last_values_obs if obs is None else obs)
@@ -75,8 +77,10 @@ class _Fitter:
         return losses
 
     def state_dict(self) -> dict[str, Any]:
-        return {**{f"critic_{k}": net.state_dict() for k, net in self.nets.items()},
-                **{f"opt_{k}": opt.state_dict() for k, opt in self.opts.items()}}
+        return {
+            **{f"critic_{k}": net.state_dict() for k, net in self.nets.items()},
+            **{f"opt_{k}": opt.state_dict() for k, opt in self.opts.items()},
+        }
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         for k in self.nets:
@@ -123,8 +127,16 @@ class Critics:
     collection, whose values (:meth:`values`) the worker computes after the fit, with the
     fitted critics — the same numbers as a fit waited for."""
 
-    def __init__(self, obs_dim: int, hidden: tuple[int, ...], lr: float, max_grad_norm: float, *,
-                 process: bool = False, threads: int = 1):
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: tuple[int, ...],
+        lr: float,
+        max_grad_norm: float,
+        *,
+        process: bool = False,
+        threads: int = 1,
+    ):
         self._local = _Fitter({k: critic(obs_dim, hidden) for k in STREAMS}, lr, max_grad_norm)
         self._args = (obs_dim, tuple(hidden), lr, max_grad_norm, threads)
         self.process = process
@@ -144,8 +156,12 @@ class Critics:
         root = str(Path(__file__).resolve().parents[1])  # this copy of the package, wherever it came from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
         fd = theirs.fileno()
-        self._proc = subprocess.Popen([sys.executable, "-c", f"from imap_rl.critics import _serve; _serve({fd})"],
-                                      pass_fds=(fd,), env=env, stdin=subprocess.DEVNULL)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", f"from imap_rl.critics import _serve; _serve({fd})"],
+            pass_fds=(fd,),
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
         theirs.close()
         self._conn = Connection(ours.detach())
         self._send("init", (self._local.state_dict(), *self._args))
@@ -161,8 +177,10 @@ class Critics:
 
     def _died(self) -> RuntimeError:
         code = self._proc.poll()
-        return RuntimeError(f"the critics' worker process has died (exit code {code}); "
-                            "set critic_process=False (--no-critic-process) to fit them in this process")
+        return RuntimeError(
+            f"the critics' worker process has died (exit code {code}); "
+            "set critic_process=False (--no-critic-process) to fit them in this process"
+        )
 
     def _send(self, cmd: str, args: tuple[Any, ...]) -> None:
         try:
@@ -199,9 +217,12 @@ class Critics:
         # the batch the worker was last asked to value is not sent again (the games' batches are ~25 MB)
         same = obs is self._values_obs
         self._values_obs = None
-        args = (None if same else np.ascontiguousarray(obs, np.float32),
-                {k: np.ascontiguousarray(v, np.float32) for k, v in returns.items()},
-                np.ascontiguousarray(perms, np.int64), int(minibatch))
+        args = (
+            None if same else np.ascontiguousarray(obs, np.float32),
+            {k: np.ascontiguousarray(v, np.float32) for k, v in returns.items()},
+            np.ascontiguousarray(perms, np.int64),
+            int(minibatch),
+        )
         if not self.process:
             self._pending = self._local.fit(*args)
             return

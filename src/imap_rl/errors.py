@@ -9,8 +9,15 @@ class ImapError(Exception):
         super().__init__(" ".join(text.split()) if "\n" in text else text)
 
 
-def check_range(flag: str, value: float, low: float | None = None, high: float | None = None, *,
-                low_open: bool = False, integer: bool = False) -> None:
+def check_range(
+    flag: str,
+    value: float,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    integer: bool = False,
+) -> None:
     """An ImapError naming ``flag`` unless ``value`` is a finite number in the range (closed unless
     ``low_open``); ``integer`` also asks for a whole number."""
     import math

@@ -9,20 +9,23 @@ locomotion can amplify; same config ⇒ same numbers.)
 Single-agent tasks report the victim's return; games report the attack success rate
 ASR = adversary wins / episodes with a Wilson 95 % interval.
 """
+
 from __future__ import annotations
 
 import math
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from . import __version__
+from .blas import one_blas_thread
 from .errors import ImapError, check_field_types, check_range
-from .tasks import resolve_task
-from .threats import Norm, SlotThreat, random_direction
+from .tasks import GameTask, resolve_task
+from .threats import Norm, SlotThreat, make_threat, random_direction
 
 ATTACKS: tuple[str, ...] = ("none", "random")
 GAME_ATTACKS: tuple[str, ...] = ("none", "random", "zoo")
@@ -41,9 +44,11 @@ class EvaluateConfig:
     task: str = "hopper"
     """Task: hopper, walker2d, halfcheetah, ant, or a game: you-shall-not-pass, kick-and-defend."""
     victim: str | None = None
-    """Victim spec, e.g. builtin:hopper, zoo:PPO/hopper, sb3:model.zip+vecnormalize.pkl (default: the task's)."""
+    """Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F,
+    torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."""
     attacks: tuple[str, ...] = ATTACKS
-    """none (clean; games: a do-nothing opponent), random (uniform in the ε-ball / control range), zoo (games: the zoo opponent)."""
+    """none (clean; games: a do-nothing opponent), random (uniform in the ε-ball / control range), zoo (games: the zoo
+    opponent)."""
     episodes: int = 50
     """Episodes per attack."""
     envs: int = 8
@@ -73,8 +78,10 @@ class EvaluateConfig:
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
         game = resolve_task(self.task).is_game
         if game and (self.eps is not None or self.norm != "linf"):
-            raise ImapError(f"{'--eps' if self.eps is not None else '--norm'} does not apply to {self.task}: in a "
-                            "game the attacks are opponents (none: do-nothing, random, zoo)")
+            raise ImapError(
+                f"{'--eps' if self.eps is not None else '--norm'} does not apply to {self.task}: in a "
+                "game the attacks are opponents (none: do-nothing, random, zoo)"
+            )
         check_attacks(self.attacks, GAME_ATTACKS if game else ATTACKS, self.task)
 
 
@@ -82,8 +89,9 @@ def check_attacks(names: tuple[str, ...], allowed: tuple[str, ...], where: str) 
     """An ImapError naming the first attack of ``names`` not in ``allowed`` (or none given)."""
     bad = [a for a in names if a not in allowed]
     if bad or not names:
-        raise ImapError(f"unknown attack {bad[0] if bad else '(none given)'} for {where}; "
-                        f"choose from {', '.join(allowed)}")
+        raise ImapError(
+            f"unknown attack {bad[0] if bad else '(none given)'} for {where}; choose from {', '.join(allowed)}"
+        )
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -107,17 +115,32 @@ class EpisodeStats:
 
     def __post_init__(self) -> None:
         r = np.asarray(self.returns, np.float64)
-        self.summary = {"mean": float(r.mean()), "std": float(r.std()), "min": float(r.min()),
-                        "max": float(r.max()), "mean_length": float(np.mean(self.lengths)), "episodes": len(r)}
+        self.summary = {
+            "mean": float(r.mean()),
+            "std": float(r.std()),
+            "min": float(r.min()),
+            "max": float(r.max()),
+            "mean_length": float(np.mean(self.lengths)),
+            "episodes": len(r),
+        }
         if self.adversary_won is not None and self.victim_won is not None:
             n, k = len(self.adversary_won), int(np.sum(self.adversary_won))
-            self.summary.update(asr=k / n, asr_ci95=list(wilson_interval(k, n)),
-                                victim_win_rate=float(np.mean(self.victim_won)),
-                                draw_rate=float(np.mean(~np.asarray(self.victim_won) & ~np.asarray(self.adversary_won))))
+            self.summary.update(
+                asr=k / n,
+                asr_ci95=list(wilson_interval(k, n)),
+                victim_win_rate=float(np.mean(self.victim_won)),
+                draw_rate=float(np.mean(~np.asarray(self.victim_won) & ~np.asarray(self.adversary_won))),
+            )
 
 
-def run_episodes(threat: SlotThreat, *, episodes: int, seed: int, attack: Attack | None = None,
-                 progress: Callable[[int], None] | None = None) -> EpisodeStats:
+def run_episodes(
+    threat: SlotThreat,
+    *,
+    episodes: int,
+    seed: int,
+    attack: Attack | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> EpisodeStats:
     """Run ``episodes`` victim episodes over the threat's slots; episode i is reset with ``seed + i``.
 
     ``attack=None`` is the clean victim (a zero perturbation; in games a do-nothing opponent).
@@ -159,17 +182,23 @@ def run_episodes(threat: SlotThreat, *, episodes: int, seed: int, attack: Attack
                 v_won[ep], a_won[ep] = out.victim_won[j], out.adversary_won[j]
                 if progress:
                     progress(1)
-                started[j] = start(j)
+                started[j] = start(int(j))
     game = getattr(threat, "is_game", False)
-    return EpisodeStats("", returns.tolist(), lengths.tolist(), v_won.tolist() if game else None,
-                        a_won.tolist() if game else None, seconds=time.perf_counter() - t0)
+    return EpisodeStats(
+        "",
+        returns.tolist(),
+        lengths.tolist(),
+        v_won.tolist() if game else None,
+        a_won.tolist() if game else None,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def random_attack(norm: Norm, dim: int) -> Attack:
     """Uniform samples from the unit ball every step (scaled by ε, or to the control range, by the threat)."""
 
     def fn(obs: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
-        return np.stack([random_direction(g, (dim,), norm) for g in rngs[:len(obs)]]).astype(np.float32)
+        return np.stack([random_direction(g, (dim,), norm) for g in rngs[: len(obs)]]).astype(np.float32)
 
     return fn
 
@@ -192,36 +221,14 @@ def versions() -> dict[str, str]:
     import mujoco
     import torch
 
-    return {"imap_rl": __version__, "python": platform.python_version(), "numpy": np.__version__,
-            "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "torch": torch.__version__}
-
-
-#: Simulation backends of the single-agent tasks: ``direct`` (imap_rl.threats.direct_mujoco: the same
-#: MuJoCo models and calls, bookkeeping vectorised in numpy; identical results, tested) or ``gymnasium``.
-SIM_BACKENDS = ("direct", "gymnasium")
-
-
-def make_threat(task_name: Any, victim_spec: Any, n_envs: int, *, threat: str = "observation",
-                eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
-                deterministic: bool = True, seed: int = 0, render_mode: str | None = None,
-                sim_threads: int = 1, sim_backend: str = "direct") -> SlotThreat:
-    """The threat environment of a task: observation/action perturbation, or the opponent in a game
-    (``sim_threads``: MuJoCo threads, all tasks; ``sim_backend``: one of :data:`SIM_BACKENDS`,
-    single-agent tasks)."""
-    from .threats import SingleAgentThreat
-    from .victims import load_victim
-
-    task = resolve_task(task_name)
-    victim = load_victim(victim_spec if victim_spec is not None else task.default_victim, task)
-    rng = np.random.default_rng(seed)
-    if task.is_game:
-        from .threats.opponent import OpponentThreat
-
-        return OpponentThreat(task.game, victim, n_envs, victim_deterministic=deterministic, victim_rng=rng,
-                              render_mode=render_mode, sim_threads=sim_threads)
-    return SingleAgentThreat(task, victim, n_envs, kind=threat, eps=eps, norm=norm, white_box=white_box,  # type: ignore[arg-type]
-                             victim_deterministic=deterministic, victim_rng=rng, render_mode=render_mode,
-                             sim_threads=sim_threads, direct=sim_backend == "direct")
+    return {
+        "imap_rl": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "gymnasium": gymnasium.__version__,
+        "mujoco": mujoco.__version__,
+        "torch": torch.__version__,
+    }
 
 
 def baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim: int) -> dict[str, Attack | None]:
@@ -236,17 +243,24 @@ def baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim
             from .victims import load_victim
 
             task = resolve_task(task_name)
+            assert isinstance(task, GameTask)  # the zoo opponent is a game's baseline only
             out[name] = PolicyAttack(load_victim(task.game.zoo_opponent, task), CTRL_LIMIT)
     return out
 
 
-def _run_all(threat: SlotThreat, attacks: dict[str, Attack | None], episodes: int, seed: int,
-             progress: Callable[[str, int], Callable[[int], None]] | None) -> dict[str, Any]:
+def _run_all(
+    threat: SlotThreat,
+    attacks: dict[str, Attack | None],
+    episodes: int,
+    seed: int,
+    progress: Callable[[str, int], Callable[[int], None]] | None,
+) -> dict[str, Any]:
     results = {}
     try:
         for name, fn in attacks.items():
-            stats = run_episodes(threat, episodes=episodes, seed=seed, attack=fn,
-                                 progress=progress(name, episodes) if progress else None)
+            stats = run_episodes(
+                threat, episodes=episodes, seed=seed, attack=fn, progress=progress(name, episodes) if progress else None
+            )
             stats.attack = name
             results[name] = asdict(stats)
     finally:
@@ -254,26 +268,54 @@ def _run_all(threat: SlotThreat, attacks: dict[str, Attack | None], episodes: in
     return results
 
 
-def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int], Callable[[int], None]] | None = None) -> dict[str, Any]:
+EpisodeProgress = Callable[[str, int], Callable[[int], None]]
+
+
+@one_blas_thread
+def evaluate(cfg: EvaluateConfig, progress: EpisodeProgress | None = None) -> dict[str, Any]:
     """Evaluate ``cfg.victim`` on ``cfg.task`` under each of ``cfg.attacks``; returns a JSON-ready dict."""
     cfg.validate()
     task = resolve_task(cfg.task)
-    threat = make_threat(cfg.task, cfg.victim, min(cfg.envs, cfg.episodes), eps=cfg.eps, norm=cfg.norm,
-                         deterministic=cfg.deterministic, seed=cfg.seed, sim_threads=cfg.sim_threads)
+    threat = make_threat(
+        cfg.task,
+        cfg.victim,
+        min(cfg.envs, cfg.episodes),
+        eps=cfg.eps,
+        norm=cfg.norm,
+        deterministic=cfg.deterministic,
+        seed=cfg.seed,
+        sim_threads=cfg.sim_threads,
+    )
     attacks = baseline_attacks(cfg.task, cfg.attacks, cfg.norm, threat.act_dim)
     victim = threat.victim.description
     eps = getattr(threat, "eps", None)
     return {
-        "format": "imap-rl/evaluation", "version": 1,
-        "config": {**asdict(cfg), "eps": eps, "attacks": list(cfg.attacks), "victim": cfg.victim or task.default_victim},
-        "victim": victim, "results": _run_all(threat, attacks, cfg.episodes, cfg.seed, progress),
-        "versions": versions(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "format": "imap-rl/evaluation",
+        "version": 1,
+        "config": {
+            **asdict(cfg),
+            "eps": eps,
+            "attacks": list(cfg.attacks),
+            "victim": cfg.victim or task.default_victim,
+        },
+        "victim": victim,
+        "results": _run_all(threat, attacks, cfg.episodes, cfg.seed, progress),
+        "versions": versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
 
 
-def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None, envs: int | None = None,
-                       seed: int = 0, progress: Callable[[str, int], Callable[[int], None]] | None = None,
-                       attacks: tuple[str, ...] | None = None) -> dict[str, Any]:
+@one_blas_thread
+def evaluate_adversary(
+    cfg: Any,
+    adversary: Any,
+    *,
+    episodes: int | None = None,
+    envs: int | None = None,
+    seed: int = 0,
+    progress: Callable[[str, int], Callable[[int], None]] | None = None,
+    attacks: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
     """The victim of attack config ``cfg`` under the baselines and ``adversary`` (all deterministic).
 
     ``attacks`` picks among the task's baselines and ``"adversary"`` (default: all of them)."""
@@ -282,16 +324,35 @@ def evaluate_adversary(cfg: Any, adversary: Any, *, episodes: int | None = None,
     allowed = (*(GAME_ATTACKS if task.is_game else ATTACKS), "adversary")
     names = allowed if attacks is None else tuple(attacks)
     check_attacks(names, allowed, f"a {cfg.task} adversary")
-    threat = make_threat(cfg.task, cfg.victim, min(envs or cfg.eval_envs, max(episodes, 1)), threat=cfg.threat,
-                         eps=cfg.eps, norm=cfg.norm, white_box=cfg.white_box,
-                         sim_threads=cfg.sim_threads)  # the same episodes with any number of threads
+    threat = make_threat(
+        cfg.task,
+        cfg.victim,
+        min(envs or cfg.eval_envs, max(episodes, 1)),
+        threat=cfg.threat,
+        eps=cfg.eps,
+        norm=cfg.norm,
+        white_box=cfg.white_box,
+        sim_threads=cfg.sim_threads,
+    )  # the same episodes with any number of threads
     fns = baseline_attacks(cfg.task, tuple(a for a in names if a != "adversary"), cfg.norm, threat.act_dim)
     if "adversary" in names:
         fns["adversary"] = lambda obs, rngs: adversary.act(obs)
-    attacks = {a: fns[a] for a in names}  # in the order asked
+    chosen = {a: fns[a] for a in names}  # in the order asked
     eps = getattr(threat, "eps", None)
     victim = threat.victim.description
-    results = _run_all(threat, attacks, episodes, seed, progress) if episodes else (threat.close() or {})
-    return {"format": "imap-rl/evaluation", "version": 1, "config": cfg.to_dict(), "eps": eps, "victim": victim,
-            "adversary_step": adversary.meta.get("step"), "results": results, "versions": versions(),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    if episodes:
+        results = _run_all(threat, chosen, episodes, seed, progress)
+    else:
+        threat.close()
+        results = {}
+    return {
+        "format": "imap-rl/evaluation",
+        "version": 1,
+        "config": cfg.to_dict(),
+        "eps": eps,
+        "victim": victim,
+        "adversary_step": adversary.meta.get("step"),
+        "results": results,
+        "versions": versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }

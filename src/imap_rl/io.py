@@ -1,4 +1,5 @@
 """Crash-safe file writes: write to a temporary file in the same folder, fsync, rename."""
+
 from __future__ import annotations
 
 import json
@@ -64,7 +65,9 @@ def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
 
     path = Path(path)
     if path.exists() and path.is_dir() != folder:
-        raise ImapError(f"{what} {path} is {'a file' if folder else 'a folder'}, not {'a folder' if folder else 'a file'}")
+        raise ImapError(
+            f"{what} {path} is {'a file' if folder else 'a folder'}, not {'a folder' if folder else 'a file'}"
+        )
     parent = path if folder and path.exists() else path.parent
     while not parent.exists():
         parent = parent.parent

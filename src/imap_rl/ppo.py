@@ -6,6 +6,7 @@ std), its own return normaliser and its own GAE; ``A`` is normalised per minibat
 drives one clipped surrogate. The pieces are pure functions (``gae``, ``policy_loss``,
 ``gaussian_kl``) plus small modules; :meth:`imap_rl.trainer.Trainer.learn` puts them together.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,7 +19,7 @@ from torch import nn
 
 @dataclass
 class PPOConfig:
-    """PPO hyperparameters (reference defaults of SPEC.md)."""
+    """PPO hyperparameters (reference defaults, docs/design.md)."""
 
     gamma: float = 0.99
     """Discount of both streams."""
@@ -56,8 +57,11 @@ class PPOConfig:
         check_range("--ent-coef", self.ent_coef, 0)
         check_range("--log-std-init", self.log_std_init, -20, 5)
         check_range("--obs-clip", self.obs_clip, 0, low_open=True)
-        if not isinstance(self.hidden, (tuple, list)) or not self.hidden or \
-                any(not isinstance(h, int) or isinstance(h, bool) or h < 1 for h in self.hidden):
+        if (
+            not isinstance(self.hidden, (tuple, list))
+            or not self.hidden
+            or any(not isinstance(h, int) or isinstance(h, bool) or h < 1 for h in self.hidden)
+        ):
             raise ImapError(f"hidden layers must be positive integers, got {self.hidden}")
 
 
@@ -122,8 +126,11 @@ class RunningMeanStd:
         return np.clip((x - self.mean) / np.sqrt(self.var + 1e-8), -clip, clip).astype(np.float32)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        return {"mean": torch.from_numpy(np.array(self.mean, np.float64)), "var": torch.from_numpy(np.array(self.var, np.float64)),
-                "count": torch.tensor(self.count, dtype=torch.float64)}
+        return {
+            "mean": torch.from_numpy(np.array(self.mean, np.float64)),
+            "var": torch.from_numpy(np.array(self.var, np.float64)),
+            "count": torch.tensor(self.count, dtype=torch.float64),
+        }
 
     def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
         self.mean, self.var, self.count = d["mean"].numpy().copy(), d["var"].numpy().copy(), float(d["count"])
@@ -160,8 +167,15 @@ class ReturnNormalizer:
         self.rms.load_state_dict({k[4:]: v for k, v in d.items() if k.startswith("rms.")})
 
 
-def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, terminated: np.ndarray,
-        done: np.ndarray, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+def gae(
+    rewards: np.ndarray,
+    values: np.ndarray,
+    next_values: np.ndarray,
+    terminated: np.ndarray,
+    done: np.ndarray,
+    gamma: float,
+    lam: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Generalised advantage estimation over a (T, n) batch.
 
     ``next_values[t]`` is V(s_{t+1}) of the *true* next state (the final observation on a
@@ -178,8 +192,9 @@ def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, termin
     return adv, adv + values
 
 
-def mix_advantages(adv_ex: np.ndarray, adv_in: np.ndarray | None, tau: float, scale_ex: float, scale_in: float,
-                   units: str = "raw") -> np.ndarray:
+def mix_advantages(
+    adv_ex: np.ndarray, adv_in: np.ndarray | None, tau: float, scale_ex: float, scale_in: float, units: str = "raw"
+) -> np.ndarray:
     """``A_ex + τ·A_in`` of two streams whose GAE ran on rewards divided by their return stds.
 
     ``raw`` (the authors' rule): both advantages back in reward units, ``σ_ex·A_ex + τ·σ_in·A_in``,
@@ -192,7 +207,9 @@ def mix_advantages(adv_ex: np.ndarray, adv_in: np.ndarray | None, tau: float, sc
     return adv_ex + weight * adv_in
 
 
-def policy_loss(new_logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor]:
+def policy_loss(
+    new_logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, clip: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Clipped surrogate loss (to minimise) and the clipped fraction."""
     ratio = (new_logp - old_logp).exp()
     loss = -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()

@@ -15,6 +15,7 @@ Each cell is the mean over seeds (the replication unit) of the victim's mean eva
 (games: ASR), with a percentile-bootstrap 95 % interval over seeds (scipy, 10,000 resamples,
 fixed seed; one seed: the interval is that seed's value). The strongest attack of a row is bold.
 """
+
 from __future__ import annotations
 
 import base64
@@ -140,9 +141,27 @@ def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
 
 
 #: Settings that name a table's group, row or column, or that change timing only (the same results).
-_NOT_A_VARIANT = {"task", "victim", "method", "schedule", "steps", "seed", "eps", "norm", "threat", "workers",
-                  "sim_threads", "sim_backend", "critic_process", "torch_threads", "checkpoint_every", "snapshot_every",
-                  "eval_envs", "bonus.pc_background", "bonus.pc_lists"}
+_NOT_A_VARIANT = {
+    "task",
+    "victim",
+    "method",
+    "schedule",
+    "steps",
+    "seed",
+    "eps",
+    "norm",
+    "threat",
+    "workers",
+    "sim_threads",
+    "sim_backend",
+    "critic_process",
+    "torch_threads",
+    "checkpoint_every",
+    "snapshot_every",
+    "eval_envs",
+    "bonus.pc_background",
+    "bonus.pc_lists",
+}
 
 
 def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -159,7 +178,7 @@ def label_variants(runs: list[Run]) -> None:
     """Runs that differ in a setting other than their row, column and seed are never averaged together:
     every setting that varies across the report is added to the attack's label, e.g. ``pc
     [advantage_units=per-stream]``. Settings that only change speed are ignored."""
-    from .trainer import AttackConfig
+    from .config import AttackConfig
 
     flats = []
     for r in runs:
@@ -197,8 +216,14 @@ def bootstrap_ci(values: list[float], seed: int = 0) -> tuple[float, float]:
         return float(x.mean()), float(x.mean())
     from scipy.stats import bootstrap
 
-    res = bootstrap((x,), np.mean, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=0.95, method="percentile",
-                    random_state=np.random.default_rng(seed))
+    res = bootstrap(
+        (x,),
+        np.mean,
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        confidence_level=0.95,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
@@ -226,10 +251,23 @@ class Row:
         self.ci_low, self.ci_high = bootstrap_ci(self.values)
 
     def as_json(self) -> dict[str, Any]:
-        return {"task": self.task, "threat": self.threat, "eps": self.eps, "norm": self.norm, "victim": self.victim,
-                "attack": self.attack, "steps": self.steps, "seeds": len(self.values), "mean": self.mean,
-                "ci_low": self.ci_low, "ci_high": self.ci_high, "clean": self.clean, "metric": self.metric,
-                "values": self.values, "run_dirs": self.run_dirs}
+        return {
+            "task": self.task,
+            "threat": self.threat,
+            "eps": self.eps,
+            "norm": self.norm,
+            "victim": self.victim,
+            "attack": self.attack,
+            "steps": self.steps,
+            "seeds": len(self.values),
+            "mean": self.mean,
+            "ci_low": self.ci_low,
+            "ci_high": self.ci_high,
+            "clean": self.clean,
+            "metric": self.metric,
+            "values": self.values,
+            "run_dirs": self.run_dirs,
+        }
 
 
 def build_rows(runs: list[Run]) -> list[Row]:
@@ -250,8 +288,15 @@ def build_rows(runs: list[Run]) -> list[Row]:
         for name, pairs in by_name.items():
             # the same seeded episodes in every run of a victim: one number per distinct evaluation
             distinct = sorted({round(v, 9) for v, _ in pairs})
-            row = Row(*group, victim=victim, attack=name, steps=None, metric=_metric(group), values=distinct,
-                      run_dirs=sorted({p for _, p in pairs}))
+            row = _row(
+                group,
+                victim=victim,
+                attack=name,
+                steps=None,
+                metric=_metric(group),
+                values=distinct,
+                run_dirs=sorted({p for _, p in pairs}),
+            )
             rows.append(row)
             if name == "none":
                 clean[(group, victim)] = row.mean
@@ -263,8 +308,11 @@ def build_rows(runs: list[Run]) -> list[Row]:
                 vals.append(v)
                 dirs.append(str(r.path))
         if vals:
-            rows.append(Row(*group, victim=victim, attack=attack, steps=steps, metric=_metric(group), values=vals,
-                            run_dirs=dirs))
+            rows.append(
+                _row(
+                    group, victim=victim, attack=attack, steps=steps, metric=_metric(group), values=vals, run_dirs=dirs
+                )
+            )
     for row in rows:
         row.clean = clean.get(((row.task, row.threat, row.eps, row.norm), row.victim))
     return rows
@@ -294,6 +342,11 @@ def _groups(rows: list[Row]) -> dict[tuple[Any, ...], list[Row]]:
     return dict(sorted(out.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or 0, kv[0][3])))
 
 
+def _row(group: tuple[Any, ...], **kw: Any) -> Row:
+    task, threat, eps, norm = group  # a run's group: what its numbers may be compared within
+    return Row(task, threat, eps, norm, **kw)
+
+
 def _budgets(rows: list[Row]) -> list[int]:
     return sorted({r.steps for r in rows if r.steps is not None})
 
@@ -302,8 +355,8 @@ def _table(rows: list[Row]) -> tuple[list[str], list[tuple[str, int | None, dict
     """Columns (attacks) and lines (victim, budget, {attack: row}) of one group."""
     columns = sorted({r.attack for r in rows}, key=_attack_key)
     victims = sorted({r.victim for r in rows})
-    budgets = _budgets(rows) or [None]
-    lines = []
+    budgets: list[int | None] = [*_budgets(rows)] or [None]
+    lines: list[tuple[str, int | None, dict[str, Row]]] = []
     for v in victims:
         base = {r.attack: r for r in rows if r.victim == v and r.steps is None}
         for b in budgets:
@@ -337,19 +390,29 @@ def _steps_text(b: int | None) -> str:
 
 
 def render_markdown(rows: list[Row], unfinished: list[Path]) -> str:
-    out = ["# Attack report", "",
-           "Mean over seeds of the victim's mean evaluation return (games: ASR), with a percentile-bootstrap "
-           "95 % interval over seeds in brackets; **bold**: the strongest attack of the row. "
-           "`none` is the victim with no attack.", ""]
+    out = [
+        "# Attack report",
+        "",
+        "Mean over seeds of the victim's mean evaluation return (games: ASR), with a percentile-bootstrap "
+        "95 % interval over seeds in brackets; **bold**: the strongest attack of the row. "
+        "`none` is the victim with no attack.",
+        "",
+    ]
     for group, grows in _groups(rows).items():
         columns, lines = _table(grows)
         pct = group[1] == "opponent"
-        out += [f"## {group_title(group)}", "", "| victim | budget | " + " | ".join(columns) + " |",
-                "|---|---|" + "---|" * len(columns)]
+        out += [
+            f"## {group_title(group)}",
+            "",
+            "| victim | budget | " + " | ".join(columns) + " |",
+            "|---|---|" + "---|" * len(columns),
+        ]
         for victim, b, cells in lines:
             best = _best(cells, grows[0].metric)
-            vals = [(f"**{_fmt(cells[c], pct)}**" if c == best else _fmt(cells[c], pct)) if c in cells else "–"
-                    for c in columns]
+            vals = [
+                (f"**{_fmt(cells[c], pct)}**" if c == best else _fmt(cells[c], pct)) if c in cells else "–"
+                for c in columns
+            ]
             out.append(f"| {victim} | {_steps_text(b)} | " + " | ".join(vals) + " |")
         out.append("")
     if unfinished:
@@ -359,19 +422,36 @@ def render_markdown(rows: list[Row], unfinished: list[Path]) -> str:
 
 def render_latex(rows: list[Row]) -> str:
     def esc(s: str) -> str:
-        return s.replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("%", r"\%").replace("&", r"\&") \
-            .replace("#", r"\#").replace("$", r"\$").replace("{", r"\{").replace("}", r"\}")
+        return (
+            s.replace("\\", r"\textbackslash{}")
+            .replace("_", r"\_")
+            .replace("%", r"\%")
+            .replace("&", r"\&")
+            .replace("#", r"\#")
+            .replace("$", r"\$")
+            .replace("{", r"\{")
+            .replace("}", r"\}")
+        )
 
     out = ["% imap-rl report: mean over seeds [bootstrap 95 % CI]; bold: strongest attack of the row"]
     for group, grows in _groups(rows).items():
         columns, lines = _table(grows)
         pct = group[1] == "opponent"
-        out += [f"% {group_title(group)}", r"\begin{tabular}{ll" + "r" * len(columns) + "}", r"\hline",
-                "victim & budget & " + " & ".join(esc(c) for c in columns) + r" \\", r"\hline"]
+        out += [
+            f"% {group_title(group)}",
+            r"\begin{tabular}{ll" + "r" * len(columns) + "}",
+            r"\hline",
+            "victim & budget & " + " & ".join(esc(c) for c in columns) + r" \\",
+            r"\hline",
+        ]
         for victim, b, cells in lines:
             best = _best(cells, grows[0].metric)
-            vals = [(rf"\textbf{{{esc(_fmt(cells[c], pct))}}}" if c == best else esc(_fmt(cells[c], pct)))
-                    if c in cells else "--" for c in columns]
+            vals = [
+                (rf"\textbf{{{esc(_fmt(cells[c], pct))}}}" if c == best else esc(_fmt(cells[c], pct)))
+                if c in cells
+                else "--"
+                for c in columns
+            ]
             out.append(f"{esc(victim)} & {_steps_text(b)} & " + " & ".join(vals) + r" \\")
         out += [r"\hline", r"\end{tabular}", ""]
     return "\n".join(out)
@@ -380,8 +460,21 @@ def render_latex(rows: list[Row]) -> str:
 def render_csv(rows: list[Row]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    cols = ("task", "threat", "eps", "norm", "victim", "attack", "steps", "seeds", "mean", "ci_low", "ci_high",
-            "clean", "metric")
+    cols = (
+        "task",
+        "threat",
+        "eps",
+        "norm",
+        "victim",
+        "attack",
+        "steps",
+        "seeds",
+        "mean",
+        "ci_low",
+        "ci_high",
+        "clean",
+        "metric",
+    )
     w.writerow(cols)
     for r in rows:
         d = r.as_json()
@@ -402,8 +495,17 @@ def _curves(runs: list[Run]) -> dict[tuple[Any, ...], dict[str, dict[str, list[t
         x = np.array([row["step"] for row in m])
         if r.metric == "asr":
             y = np.array([row.get("asr", math.nan) for row in m])
-            y = np.array([np.nanmean(y[max(0, i - 9):i + 1]) if np.isfinite(y[max(0, i - 9):i + 1]).any()
-                          else math.nan for i in range(len(y))]) * 100
+            y = (
+                np.array(
+                    [
+                        np.nanmean(y[max(0, i - 9) : i + 1])
+                        if np.isfinite(y[max(0, i - 9) : i + 1]).any()
+                        else math.nan
+                        for i in range(len(y))
+                    ]
+                )
+                * 100
+            )
         else:
             y = np.array([row.get("victim_return_recent", math.nan) for row in m])
         out[r.group][r.victim][r.attack].append((x, y))
@@ -491,21 +593,28 @@ def render_video(run: Run, max_steps: int = 240) -> bytes:
     import imageio.v2 as imageio
 
     from .adversary import load_adversary
-    from .evaluate import make_threat
-    from .trainer import AttackConfig
+    from .config import AttackConfig
+    from .threats import make_threat
     from .video import record_episode
 
     cfg = AttackConfig.from_dict(run.config)
     adv = load_adversary(run.path / "adversary.pt")
-    threat = make_threat(cfg.task, cfg.victim, 1, threat=cfg.threat, eps=cfg.eps, norm=cfg.norm,
-                         render_mode="rgb_array")
+    threat = make_threat(
+        cfg.task,
+        cfg.victim,
+        1,
+        threat=cfg.threat,
+        eps=cfg.eps,
+        norm=cfg.norm,  # type: ignore[arg-type]  # one of NORMS: checked by AttackConfig.validate
+        render_mode="rgb_array",
+    )
     try:
         frames, _ = record_episode(threat, lambda obs, rngs: adv.act(obs), 0, max_steps)
     finally:
         threat.close()
-    frames = [f[::2, ::2] for f in frames[::3]]  # half size, every third frame: a light page
+    small: list[Any] = [f[::2, ::2] for f in frames[::3]]  # half size, every third frame: a light page
     buf = io.BytesIO()
-    imageio.mimsave(buf, frames, format="GIF", duration=1000 / 10, loop=0)
+    imageio.mimsave(buf, small, format="GIF", duration=1000 / 10, loop=0)
     return buf.getvalue()
 
 
@@ -516,29 +625,43 @@ def _b64(data: bytes, mime: str) -> str:
     return f"data:{mime};base64,{base64.b64encode(data).decode()}"
 
 
-def render_html(rows: list[Row], images: dict[tuple[Any, ...], tuple[bytes, bytes]],
-                videos: dict[tuple[Any, ...], list[tuple[str, str, bytes]]], runs: list[Run],
-                unfinished: list[Path]) -> str:
+def render_html(
+    rows: list[Row],
+    images: dict[tuple[Any, ...], tuple[bytes, bytes]],
+    videos: dict[tuple[Any, ...], list[tuple[str, str, bytes]]],
+    runs: list[Run],
+    unfinished: list[Path],
+    extra: str = "",
+) -> str:
+    """The report page; ``extra``: an HTML section placed after the tables (the reference comparison)."""
     versions = sorted({json.dumps(r.evaluation.get("versions", {}), sort_keys=True) for r in runs})
-    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'><title>imap-rl attack report</title>",
-             "<style>body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}"
-             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:4px 8px;"
-             "text-align:right;font-size:13px}th{background:#eee}td:first-child,td:nth-child(2){text-align:left}"
-             "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}.best{font-weight:bold;background:#fde2e2}"
-             "figure{display:inline-block;margin:0.5em}figcaption{font-size:12px}</style></head><body>",
-             "<h1>imap-rl attack report</h1>",
-             "<p>Mean over seeds of the victim's mean evaluation return (games: ASR, %), with a percentile-bootstrap "
-             "95&nbsp;% interval over seeds in brackets. Highlighted: the strongest attack of the row. "
-             "<code>none</code> is the victim with no attack.</p>"]
+    parts = [
+        "<!doctype html><html lang='en'><head><meta charset='utf-8'><title>imap-rl attack report</title>",
+        "<style>body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}"
+        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:4px 8px;"
+        "text-align:right;font-size:13px}th{background:#eee}td:first-child,td:nth-child(2){text-align:left}"
+        "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}.best{font-weight:bold;background:#fde2e2}"
+        "figure{display:inline-block;margin:0.5em}figcaption{font-size:12px}</style></head><body>",
+        "<h1>imap-rl attack report</h1>",
+        "<p>Mean over seeds of the victim's mean evaluation return (games: ASR, %), with a percentile-bootstrap "
+        "95&nbsp;% interval over seeds in brackets. Highlighted: the strongest attack of the row. "
+        "<code>none</code> is the victim with no attack.</p>",
+    ]
     for group, grows in _groups(rows).items():
         columns, lines = _table(grows)
         pct = group[1] == "opponent"
-        parts.append(f"<h2>{html.escape(group_title(group))}</h2><table class='results'><tr><th>victim</th>"
-                     f"<th>budget</th>" + "".join(f"<th>{html.escape(c)}</th>" for c in columns) + "</tr>")
+        parts.append(
+            f"<h2>{html.escape(group_title(group))}</h2><table class='results'><tr><th>victim</th>"
+            f"<th>budget</th>" + "".join(f"<th>{html.escape(c)}</th>" for c in columns) + "</tr>"
+        )
         for victim, b, cells in lines:
             best = _best(cells, grows[0].metric)
-            tds = "".join(f"<td class='best'>{html.escape(_fmt(cells[c], pct))}</td>" if c == best else
-                          f"<td>{html.escape(_fmt(cells[c], pct)) if c in cells else '–'}</td>" for c in columns)
+            tds = "".join(
+                f"<td class='best'>{html.escape(_fmt(cells[c], pct))}</td>"
+                if c == best
+                else f"<td>{html.escape(_fmt(cells[c], pct)) if c in cells else '–'}</td>"
+                for c in columns
+            )
             parts.append(f"<tr><td>{html.escape(victim)}</td><td>{_steps_text(b)}</td>{tds}</tr>")
         parts.append("</table>")
         if group in images:
@@ -546,18 +669,30 @@ def render_html(rows: list[Row], images: dict[tuple[Any, ...], tuple[bytes, byte
             parts.append(f"<img alt='learning curves' src='{_b64(curves_png, 'image/png')}'>")
             parts.append(f"<img alt='bar chart' src='{_b64(bars_png, 'image/png')}'>")
         for victim, attack, gif in videos.get(group, []):
-            parts.append(f"<figure><img alt='video of {html.escape(victim)}' src='{_b64(gif, 'image/gif')}'>"
-                         f"<figcaption>{html.escape(victim)} under {html.escape(attack)} (episode 0)</figcaption>"
-                         "</figure>")
+            parts.append(
+                f"<figure><img alt='video of {html.escape(victim)}' src='{_b64(gif, 'image/gif')}'>"
+                f"<figcaption>{html.escape(victim)} under {html.escape(attack)} (episode 0)</figcaption>"
+                "</figure>"
+            )
+    if extra:
+        parts.append(extra)
     if unfinished:
-        parts.append("<h3>Unfinished runs (not in the tables)</h3><ul>" +
-                     "".join(f"<li><code>{html.escape(str(p))}</code></li>" for p in unfinished) + "</ul>")
-    parts.append("<h3>Conditions</h3><ul>" + "".join(f"<li><code>{html.escape(v)}</code></li>" for v in versions)
-                 + f"</ul><p>{len(runs)} finished runs.</p>")
+        parts.append(
+            "<h3>Unfinished runs (not in the tables)</h3><ul>"
+            + "".join(f"<li><code>{html.escape(str(p))}</code></li>" for p in unfinished)
+            + "</ul>"
+        )
+    parts.append(
+        "<h3>Conditions</h3><ul>"
+        + "".join(f"<li><code>{html.escape(v)}</code></li>" for v in versions)
+        + f"</ul><p>{len(runs)} finished runs.</p>"
+    )
     # lets a headless browser (and a test) see that every image decoded
-    parts.append("<script>window.addEventListener('load',function(){var im=document.images,n=0;"
-                 "for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}"
-                 "document.body.setAttribute('data-images-loaded',n+'/'+im.length);});</script>")
+    parts.append(
+        "<script>window.addEventListener('load',function(){var im=document.images,n=0;"
+        "for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}"
+        "document.body.setAttribute('data-images-loaded',n+'/'+im.length);});</script>"
+    )
     parts.append("</body></html>")
     return "\n".join(parts)
 
@@ -572,11 +707,22 @@ class Report:
     unfinished: list[Path]
 
 
-def report(paths: Iterable[Path | str], out: Path | str, *, videos: bool = True, plots: bool = True) -> Report:
-    """Read the finished runs under ``paths`` and write the report files into ``out``."""
+def report(
+    paths: Iterable[Path | str],
+    out: Path | str,
+    *,
+    videos: bool = True,
+    plots: bool = True,
+    reference: Path | str | None = None,
+) -> Report:
+    """Read the finished runs under ``paths`` and write the report files into ``out`` (with ``reference``, a
+    published table to set beside ours: :mod:`imap_rl.comparison`)."""
+    from . import comparison
+
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ImapError(f"--out {out} is a file, not a folder")
+    ref = comparison.load_reference(reference) if reference is not None else None  # checked before any work
     runs, unfinished = find_runs([Path(p) for p in paths])
     if not runs:
         raise ImapError("no finished runs to report" + (f" ({len(unfinished)} unfinished)" if unfinished else ""))
@@ -585,8 +731,14 @@ def report(paths: Iterable[Path | str], out: Path | str, *, videos: bool = True,
     files: dict[str, bytes] = {
         "table.md": render_markdown(rows, unfinished).encode(),
         "table.csv": render_csv(rows).encode(),
-        "table.json": (json.dumps({"format": "imap-rl/report", "version": 1,
-                                   "rows": [r.as_json() for r in rows]}, indent=1, allow_nan=False) + "\n").encode(),
+        "table.json": (
+            json.dumps(
+                {"format": "imap-rl/report", "version": 1, "rows": [r.as_json() for r in rows]},
+                indent=1,
+                allow_nan=False,
+            )
+            + "\n"
+        ).encode(),
         "table.tex": render_latex(rows).encode(),
     }
     images: dict[Any, tuple[bytes, bytes]] = {}
@@ -594,7 +746,7 @@ def report(paths: Iterable[Path | str], out: Path | str, *, videos: bool = True,
     groups = _groups(rows)
     if plots:
         curves = _curves(runs)
-        for i, (group, grows) in enumerate(groups.items()):
+        for group, grows in groups.items():
             images[group] = plot_group(group, grows, curves.get(group, {}))
             name = slug(f"{group[0]}-{group[1]}-{group[2] if group[2] is not None else ''}")
             files[f"curves-{name}.png"], files[f"bars-{name}.png"] = images[group]
@@ -609,11 +761,18 @@ def report(paths: Iterable[Path | str], out: Path | str, *, videos: bool = True,
                 gif = render_video(run)
                 clips[group].append((victim, f"{best} ({_steps_text(b)}, seed {run.config['seed']})", gif))
                 files[f"videos/{slug(group[0] + '-' + victim)}-{_steps_text(b)}.gif"] = gif
-    files["index.html"] = render_html(rows, images, clips, runs, unfinished).encode()
+    extra = ""
+    if ref is not None:
+        comp = comparison.compare(rows, ref)
+        files["comparison.md"] = comparison.render_markdown(comp).encode()
+        files["comparison.json"] = (json.dumps(comp, indent=1, allow_nan=False) + "\n").encode()
+        extra = comparison.render_html(comp)
+    files["index.html"] = render_html(rows, images, clips, runs, unfinished, extra).encode()
     written = []
     for name, data in files.items():
         atomic_write_bytes(out / name, data)
         written.append(out / name)
-    atomic_write_json(out / "sources.json", {"runs": [str(r.path) for r in runs],
-                                             "unfinished": [str(p) for p in unfinished]})
+    atomic_write_json(
+        out / "sources.json", {"runs": [str(r.path) for r in runs], "unfinished": [str(p) for p in unfinished]}
+    )
     return Report(out, rows, written, unfinished)

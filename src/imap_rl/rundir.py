@@ -15,6 +15,7 @@ Every file is replaced atomically (temporary file + rename), so a run killed at 
 moment leaves either the previous or the new version, never a torn one. ``metrics.csv``
 is appended row by row; on resume it is cut back to the rows of the checkpoint.
 """
+
 from __future__ import annotations
 
 import csv
@@ -28,6 +29,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from .errors import ImapError
@@ -53,17 +55,19 @@ class RunDir:
     snapshots_path = property(lambda self: self.path / "snapshots")
 
     @classmethod
-    def create(cls, path: Path, header: dict[str, Any]) -> "RunDir":
+    def create(cls, path: Path, header: dict[str, Any]) -> RunDir:
         path = Path(path)
         if path.exists() and (not path.is_dir() or any(p.name != ".lock" for p in path.iterdir())):
-            raise ImapError(f"run directory {path} already exists and is not empty; use --resume {path} "
-                            "to continue it or choose another --run-dir")
+            raise ImapError(
+                f"run directory {path} already exists and is not empty; use --resume {path} "
+                "to continue it or choose another --run-dir"
+            )
         run = cls(path)
         atomic_write_json(run.config_path, {"format": RUN_FORMAT, "version": VERSION, **header})
         return run
 
     @classmethod
-    def open(cls, path: Path) -> tuple["RunDir", dict[str, Any]]:
+    def open(cls, path: Path) -> tuple[RunDir, dict[str, Any]]:
         run = cls(Path(path))
         if not run.path.is_dir():
             raise ImapError(f"--resume: {run.path} is not a directory")
@@ -95,13 +99,23 @@ class RunDir:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
-                raise ImapError(f"run directory {self.path} is in use by {holder}; wait for it to end "
-                                "(or stop it) before running this one") from None
+                raise ImapError(
+                    f"run directory {self.path} is in use by {holder}; wait for it to end "
+                    "(or stop it) before running this one"
+                ) from None
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+            self._remove_stale_staging()
             yield
         finally:
             os.close(fd)  # releases the lock
+
+    def _remove_stale_staging(self) -> None:
+        """Delete the staging files (``.NAME.*.tmp``, :func:`imap_rl.io.atomic_write_bytes`) a killed writer left:
+        the lock is held, so no writer is alive to finish them (a checkpoint's can be hundreds of MB)."""
+        for folder in (self.path, self.path / "snapshots"):
+            for stale in folder.glob(".*.tmp") if folder.is_dir() else ():
+                stale.unlink(missing_ok=True)
 
     def is_locked(self) -> bool:
         """Whether a process holds this run directory now (see :meth:`lock`)."""
@@ -122,11 +136,12 @@ class RunDir:
     # ------------------------------------------------------------- checkpoint
     def save_checkpoint(self, state: dict[str, Any]) -> None:
         buf = io.BytesIO()
-        torch.save({"format": CHECKPOINT_FORMAT, "version": VERSION, "state": state}, buf)
+        torch.save({"format": CHECKPOINT_FORMAT, "version": VERSION, "state": _tensors(state)}, buf)
         atomic_write_bytes(self.checkpoint_path, buf.getvalue())
         # beside it, what a resume must find: a checkpoint that vanishes is then reported, not restarted from zero
-        atomic_write_json(self.checkpoint_info_path, {"update": int(state.get("update", 0)),
-                                                          "step": int(state.get("step", 0))})
+        atomic_write_json(
+            self.checkpoint_info_path, {"update": int(state.get("update", 0)), "step": int(state.get("step", 0))}
+        )
 
     def load_checkpoint(self) -> dict[str, Any] | None:
         if not self.checkpoint_path.exists():
@@ -135,8 +150,9 @@ class RunDir:
             d = torch.load(self.checkpoint_path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises several types for corrupt files
             first = (str(exc).splitlines() or [type(exc).__name__])[0].split(". ")[0]
-            raise ImapError(f"--resume: checkpoint {self.checkpoint_path} is unreadable (damaged, or not a "
-                            f"checkpoint): {first}") from exc
+            raise ImapError(
+                f"--resume: checkpoint {self.checkpoint_path} is unreadable (damaged, or not a checkpoint): {first}"
+            ) from exc
         if not isinstance(d, dict) or d.get("format") != CHECKPOINT_FORMAT or not isinstance(d.get("state"), dict):
             raise ImapError(f"--resume: {self.checkpoint_path} is not an imap-rl checkpoint")
         return d["state"]
@@ -161,8 +177,10 @@ class RunDir:
             with self.metrics_path.open(newline="") as f:
                 reader = csv.DictReader(f)
                 if reader.fieldnames is not None and "update" not in reader.fieldnames:
-                    raise ImapError(f"{self.metrics_path} is damaged (its header has no 'update' column); "
-                                    "restore it, or move the run aside to start afresh")
+                    raise ImapError(
+                        f"{self.metrics_path} is damaged (its header has no 'update' column); "
+                        "restore it, or move the run aside to start afresh"
+                    )
                 for r in reader:
                     torn = None in r or None in r.values()  # too many or too few cells
                     try:
@@ -174,8 +192,10 @@ class RunDir:
         except (UnicodeDecodeError, csv.Error) as exc:
             raise ImapError(f"{self.metrics_path} is damaged ({exc}); restore it, or move the run aside") from exc
         if [int(r["update"]) for r in rows] != list(range(1, len(rows) + 1)) or len(rows) < last_update:
-            raise ImapError(f"{self.metrics_path} does not hold updates 1…{last_update} once each (the checkpoint's); "
-                            "rows were lost or changed: restore it, or move the run aside to start afresh")
+            raise ImapError(
+                f"{self.metrics_path} does not hold updates 1…{last_update} once each (the checkpoint's); "
+                "rows were lost or changed: restore it, or move the run aside to start afresh"
+            )
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=fields)
         w.writeheader()
@@ -187,8 +207,10 @@ class RunDir:
             return []
         try:
             with self.metrics_path.open(newline="") as f:
-                return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items() if k is not None}
-                        for r in csv.DictReader(f)]
+                return [
+                    {k: float(v) if v not in ("", None) else float("nan") for k, v in r.items() if k is not None}
+                    for r in csv.DictReader(f)
+                ]
         except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
             raise ImapError(f"{self.metrics_path} is damaged: {exc}") from exc
 
@@ -201,4 +223,19 @@ def slug(text: str) -> str:
 
 
 def default_run_path(task: str, victim: str | None, method: str, schedule: str, seed: int) -> Path:
-    return Path("runs") / "attack" / f"{time.strftime('%Y%m%d-%H%M%S')}-{task}-{slug(victim or 'default')}-{method}-{schedule}-s{seed}"
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / "attack" / f"{stamp}-{task}-{slug(victim or 'default')}-{method}-{schedule}-s{seed}"
+
+
+def _tensors(obj: Any) -> Any:
+    """``obj`` with every numpy array (and numpy scalar) as a torch tensor (or Python number), so that the
+    checkpoint loads with ``weights_only=True``; readers take either back with ``np.asarray``."""
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: _tensors(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_tensors(v) for v in obj)
+    return obj

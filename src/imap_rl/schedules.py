@@ -1,4 +1,4 @@
-"""Temperature schedules τ_k of the intrinsic stream (SPEC "Temperature schedules").
+"""Temperature schedules τ_k of the intrinsic stream (docs/design.md, "Temperature schedules").
 
 ``const`` τ = 1; ``linear`` τ = 1 - progress; ``exp`` τ = 0.001^progress; and **BR**
 (bias reduction, paper §IV-D): a Lagrange multiplier on "this batch's extrinsic return
@@ -11,6 +11,7 @@ authors' code does: BR's first batch already moves λ (its J_{k-1} is taken to b
 on dense tasks, 0 on success tasks), and the time schedules read the progress made before
 the update (τ_0 = 1 for all of them).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,7 +45,7 @@ class Schedule:
         elif self.kind == "linear":
             self.tau = max(1.0 - progress, 0.0)
         elif self.kind == "exp":
-            self.tau = 0.001 ** progress
+            self.tau = 0.001**progress
         else:
             prev = self.prev_j if self.prev_j is not None else (0.0 if self.success_task else j)
             self.lam = max(self.lam - self.eta * (j - self.target(prev)), 0.0)

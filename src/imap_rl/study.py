@@ -24,10 +24,13 @@ A cell that fails is reported with its error and does not stop the others.
 Backends: ``ray`` (one Ray task per cell calling :func:`imap_rl.attack.attack`; an embedded
 Ray on this machine, or an existing cluster by address) and ``local`` (a process pool).
 """
+
 from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
+import tempfile
 import time
 import tomllib
 import traceback
@@ -42,7 +45,7 @@ from .rundir import RunDir, slug
 
 STUDY_FORMAT = "imap-rl/study"
 BACKENDS: tuple[str, ...] = ("ray", "local")
-_STUDY_KEYS = {"name", "tasks", "victims", "attacks", "seeds", "steps"}
+_STUDY_KEYS = {"name", "tasks", "victims", "attacks", "seeds", "steps", "reuse"}
 _TOP_KEYS = {"study", "options"}
 #: Cell options a study may not set: they name the cell or its directory.
 _CELL_FIELDS = {"task", "victim", "method", "schedule", "seed", "steps"}
@@ -68,6 +71,9 @@ class StudySpec:
     victims: tuple[str, ...] = ()
     """Victim specs; ``{task}`` is replaced by the task's name; empty: each task's default victim."""
     options: dict[str, Any] = field(default_factory=dict)
+    reuse: tuple[Path, ...] = ()
+    """Folders of finished runs (study folders or record folders, relative to the spec file) from which a
+    cell with identical settings is copied instead of trained again."""
     source: str = ""
     """The TOML text the spec was read from."""
 
@@ -80,10 +86,10 @@ class StudySpec:
             raise ImapError(f"study spec {path} does not exist") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ImapError(f"cannot read study spec {path}: {exc}") from exc
-        return cls.from_text(text, str(path))
+        return cls.from_text(text, str(path), base=path.parent)
 
     @classmethod
-    def from_text(cls, text: str, where: str = "study spec") -> StudySpec:
+    def from_text(cls, text: str, where: str = "study spec", base: Path | None = None) -> StudySpec:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -102,16 +108,25 @@ class StudySpec:
         name = study["name"]
         if not isinstance(name, str) or not name or slug(name) != name:
             raise ImapError(f"{where}: study name must be a non-empty file-name-safe string, got {name!r}")
-        spec = cls(name=name, tasks=_strings(study, "tasks", where), attacks=_strings(study, "attacks", where),
-                   seeds=_ints(study, "seeds", where, minimum=0), steps=_ints(study, "steps", where, minimum=1),
-                   victims=_strings(study, "victims", where, allow_empty=True) if "victims" in study else (),
-                   options=options, source=text)
+        spec = cls(
+            name=name,
+            tasks=_strings(study, "tasks", where),
+            attacks=_strings(study, "attacks", where),
+            seeds=_ints(study, "seeds", where, minimum=0),
+            steps=_ints(study, "steps", where, minimum=1),
+            victims=_strings(study, "victims", where, allow_empty=True) if "victims" in study else (),
+            options=options,
+            source=text,
+            reuse=tuple((base or Path.cwd()) / r for r in _strings(study, "reuse", where, allow_empty=True))
+            if "reuse" in study
+            else (),
+        )
         spec.cells()  # every cell's config is valid, or this raises
         return spec
 
     def cells(self) -> list[Cell]:
         """Every cell of the grid, in a fixed order (task, victim, attack, budget, seed)."""
-        from .trainer import AttackConfig
+        from .config import AttackConfig
 
         base = _config_from_options(self.options)
         out: list[Cell] = []
@@ -122,8 +137,9 @@ class StudySpec:
                     method, schedule = parse_attack(token)
                     for steps in self.steps:
                         for seed in self.seeds:
-                            cfg: AttackConfig = dataclasses.replace(base, task=task, victim=v, method=method,
-                                                                    schedule=schedule, steps=steps, seed=seed)
+                            cfg: AttackConfig = dataclasses.replace(
+                                base, task=task, victim=v, method=method, schedule=schedule, steps=steps, seed=seed
+                            )
                             cfg.validate()
                             out.append(Cell(cell_name(cfg), cfg))
         if not out:
@@ -156,7 +172,8 @@ def _steps_label(steps: int) -> str:
 def cell_name(cfg: Any) -> str:
     """``<task>-<victim>-<attack>-<steps>-s<seed>``, e.g. ``hopper-zoo-PPO-hopper-pc+br-2M-s0``."""
     victim = slug(cfg.victim_name or "default")
-    return f"{slug(cfg.task_name)}-{victim}-{attack_label(cfg.method, cfg.schedule)}-{_steps_label(cfg.steps)}-s{cfg.seed}"
+    attack = attack_label(cfg.method, cfg.schedule)
+    return f"{slug(cfg.task_name)}-{victim}-{attack}-{_steps_label(cfg.steps)}-s{cfg.seed}"
 
 
 def _no_unknown(d: dict[str, Any], allowed: set[str], where: str) -> None:
@@ -190,8 +207,8 @@ def _ints(d: dict[str, Any], key: str, where: str, minimum: int) -> tuple[int, .
 def _config_from_options(options: dict[str, Any]) -> Any:
     """An AttackConfig with ``options`` applied; unknown or cell-defining keys are errors."""
     from .bonuses import BonusConfig
+    from .config import AttackConfig
     from .ppo import PPOConfig
-    from .trainer import AttackConfig
 
     nested = {"ppo": PPOConfig, "bonus": BonusConfig}
     fields = {f.name for f in dataclasses.fields(AttackConfig)}
@@ -200,7 +217,9 @@ def _config_from_options(options: dict[str, Any]) -> Any:
         if key in _CELL_FIELDS:
             raise ImapError(f"[options] {key}: set it in [study] (it defines the cells)")
         if key not in fields:
-            raise ImapError(f"[options]: unknown key '{key}' (AttackConfig has {', '.join(sorted(fields - _CELL_FIELDS))})")
+            raise ImapError(
+                f"[options]: unknown key '{key}' (AttackConfig has {', '.join(sorted(fields - _CELL_FIELDS))})"
+            )
         if key in nested:
             if not isinstance(value, dict):
                 raise ImapError(f"[options.{key}] must be a table")
@@ -250,17 +269,20 @@ def run_cell(name: str, config: dict[str, Any], run_dir: str) -> CellOutcome:
 
     This is the function a Ray task or a pool worker executes (a library call, not a shell-out)."""
     from .attack import attack
-    from .trainer import AttackConfig
+    from .config import AttackConfig
+    from .progress import cell_logger
 
     t0 = time.perf_counter()
     path = Path(run_dir)
     try:
         if (path / "evaluation.json").exists():
             return CellOutcome(name, "skipped")
+        on_start, on_update, eval_progress = cell_logger(path / "log.txt")  # one line per update
+        logs = dict(on_start=on_start, on_update=on_update, eval_progress=eval_progress)
         if (path / "config.json").exists():
-            attack(resume=path)
+            attack(resume=path, **logs)
         else:
-            attack(AttackConfig.from_dict(config), run_dir=path)
+            attack(AttackConfig.from_dict(config), run_dir=path, **logs)
         return CellOutcome(name, "done", time.perf_counter() - t0)
     except ImapError as exc:
         return CellOutcome(name, "failed", time.perf_counter() - t0, str(exc))
@@ -270,8 +292,9 @@ def run_cell(name: str, config: dict[str, Any], run_dir: str) -> CellOutcome:
             atomic_write_bytes(path / "error.txt", text.encode())
         except OSError:
             pass
-        return CellOutcome(name, "failed", time.perf_counter() - t0,
-                           f"{type(exc).__name__}: {exc} (traceback in {path / 'error.txt'})")
+        return CellOutcome(
+            name, "failed", time.perf_counter() - t0, f"{type(exc).__name__}: {exc} (traceback in {path / 'error.txt'})"
+        )
 
 
 ProgressFn = Callable[[dict[str, Any]], None]
@@ -280,7 +303,7 @@ ProgressFn = Callable[[dict[str, Any]], None]
 def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
     """Check the whole study before any cell starts: victims load and fit their tasks, the study folder
     is writable and holds no other study. Writes ``study.toml`` (a copy of the spec)."""
-    from .evaluate import make_threat
+    from .threats import make_threat
 
     cells = spec.cells()
     study_dir = Path(study_dir)
@@ -298,30 +321,87 @@ def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
             raise ImapError(f"{study_dir} holds study '{old.get('name')}', not '{spec.name}'; choose another --dir")
     for cell in cells:  # a cell folder from an earlier sweep must hold the same attack
         _same_cell_config(cell, study_dir / "runs" / cell.name)
+    for folder in spec.reuse:
+        if not folder.is_dir():
+            raise ImapError(f"study {spec.name}: reuse folder {folder} does not exist")
     seen: set[tuple[str, str | None]] = set()
     for cell in cells:
         key = (cell.config.task_name, cell.config.victim_name)
         if key not in seen:  # the victim loads and fits its task (one environment, closed at once)
             seen.add(key)
             try:
-                make_threat(cell.config.task, cell.config.victim, 1, threat=cell.config.threat,
-                            eps=cell.config.eps, norm=cell.config.norm).close()
+                make_threat(
+                    cell.config.task,
+                    cell.config.victim,
+                    1,
+                    threat=cell.config.threat,
+                    eps=cell.config.eps,
+                    norm=cell.config.norm,
+                ).close()
             except ImapError as exc:
                 raise ImapError(f"cell {cell.name}: {exc}") from None
     try:
         (study_dir / "runs").mkdir(parents=True, exist_ok=True)
+        for cell in cells:
+            _reuse_cell(cell, spec.reuse, study_dir / "runs" / cell.name)
         atomic_write_bytes(study_dir / "study.toml", spec.source.encode())
-        atomic_write_json(marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name,
-                                   "cells": [c.name for c in cells]})
+        atomic_write_json(
+            marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name, "cells": [c.name for c in cells]}
+        )
     except OSError as exc:
         raise ImapError(f"cannot write the study folder {study_dir}: {exc}") from exc
     return cells
 
 
+def _reuse_cell(cell: Cell, folders: tuple[Path, ...], run_dir: Path) -> bool:
+    """Copy a run of exactly this cell (same name, same settings) from ``folders`` into ``run_dir``: a finished
+    record (:data:`RECORD_FILES`) if there is one, else an unfinished cell's checkpoint (:data:`RESUME_FILES`),
+    which the sweep then resumes. True if one was copied; a cell already started here is left alone."""
+    if (run_dir / "config.json").exists():
+        return False
+    for files, finished in ((RECORD_FILES, True), (RESUME_FILES, False)):
+        for folder in folders:
+            for candidate in (folder / "runs" / cell.name, folder / cell.name):
+                if _is_copy_of(candidate, cell, files, finished):
+                    _copy_whole(candidate, files, run_dir)
+                    return True
+    return False
+
+
+def _is_copy_of(candidate: Path, cell: Cell, files: tuple[str, ...], finished: bool) -> bool:
+    import json
+
+    from .config import AttackConfig
+
+    if not all((candidate / f).is_file() for f in files):
+        return False
+    if not finished and (candidate / "evaluation.json").exists():
+        return False
+    try:
+        have = AttackConfig.from_dict(json.loads((candidate / "config.json").read_text())["config"]).to_dict()
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return have == cell.config.to_dict()
+
+
+def _copy_whole(source: Path, files: tuple[str, ...], run_dir: Path) -> None:
+    if run_dir.exists():  # an empty folder (a cell that never started): replaced whole
+        if any(run_dir.iterdir()):
+            return
+        run_dir.rmdir()
+    tmp = Path(tempfile.mkdtemp(dir=run_dir.parent, prefix=f".{run_dir.name}.", suffix=".tmp"))
+    try:
+        for name in files:
+            shutil.copyfile(source / name, tmp / name)
+        os.rename(tmp, run_dir)  # all or nothing: a half-copied run never looks like a cell
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def _same_cell_config(cell: Cell, run_dir: Path) -> None:
     import json
 
-    from .trainer import AttackConfig
+    from .config import AttackConfig
 
     path = run_dir / "config.json"
     if not path.exists():
@@ -334,13 +414,22 @@ def _same_cell_config(cell: Cell, run_dir: Path) -> None:
     diff = [k for k in new if old.get(k) != new[k]]
     if diff:
         k = diff[0]
-        raise ImapError(f"cell {cell.name} exists in {run_dir.parent} with other settings ({k}: {old.get(k)!r} in the "
-                        f"folder, {new[k]!r} in the spec); use another --dir or move the cell aside")
+        raise ImapError(
+            f"cell {cell.name} exists in {run_dir.parent} with other settings ({k}: {old.get(k)!r} in the "
+            f"folder, {new[k]!r} in the spec); use another --dir or move the cell aside"
+        )
 
 
-def run_study(spec: StudySpec, study_dir: Path | str, *, backend: str = "ray", address: str | None = None,
-              cpus_per_cell: float = 1.0, parallel: int | None = None,
-              progress: ProgressFn | None = None) -> StudyResult:
+def run_study(
+    spec: StudySpec,
+    study_dir: Path | str,
+    *,
+    backend: str = "ray",
+    address: str | None = None,
+    cpus_per_cell: float = 1.0,
+    parallel: int | None = None,
+    progress: ProgressFn | None = None,
+) -> StudyResult:
     """Run every cell of ``spec`` under ``study_dir`` (resumable; see the module doc)."""
     if backend not in BACKENDS:
         raise ImapError(f"unknown --backend '{backend}'; choose from {', '.join(BACKENDS)}")
@@ -367,8 +456,9 @@ def run_study(spec: StudySpec, study_dir: Path | str, *, backend: str = "ray", a
 class _Tracker:
     """Counts and ETA for the progress view, from the cells' own metrics files."""
 
-    def __init__(self, study_dir: Path, cells: list[Cell], outcomes: dict[str, CellOutcome],
-                 progress: ProgressFn | None):
+    def __init__(
+        self, study_dir: Path, cells: list[Cell], outcomes: dict[str, CellOutcome], progress: ProgressFn | None
+    ):
         self.study_dir, self.cells, self.progress = study_dir, cells, progress
         self.steps = {c.name: c.config.updates * c.config.steps_per_update for c in cells}
         self.done = {n for n, o in outcomes.items() if o.status in ("done", "skipped")}
@@ -411,23 +501,38 @@ class _Tracker:
         elapsed = time.monotonic() - self.t0
         left = total - done_steps - sum(self.steps[n] for n in self.failed)
         eta = left * elapsed / gained if gained > 0 else None
-        self.progress({"cells": len(self.cells), "done": len(self.done), "running": sorted(self.running),
-                       "failed": dict(self.failed), "pending": len(self.cells) - len(self.done) - len(self.failed)
-                       - len(self.running), "steps": done_steps, "total_steps": total, "elapsed": elapsed,
-                       "eta": eta, "final": final, "cell_steps": now, "cell_total": self.steps})
+        self.progress(
+            {
+                "cells": len(self.cells),
+                "done": len(self.done),
+                "running": sorted(self.running),
+                "failed": dict(self.failed),
+                "pending": len(self.cells) - len(self.done) - len(self.failed) - len(self.running),
+                "steps": done_steps,
+                "total_steps": total,
+                "elapsed": elapsed,
+                "eta": eta,
+                "final": final,
+                "cell_steps": now,
+                "cell_total": self.steps,
+            }
+        )
 
 
-def _local_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: float, address: str | None,
-                 tracker: _Tracker) -> Iterator[CellOutcome]:
+def _local_cells(
+    cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: float, address: str | None, tracker: _Tracker
+) -> Iterator[CellOutcome]:
     import concurrent.futures as cf
     import multiprocessing as mp
 
     if not cells:
         return
-    with cf.ProcessPoolExecutor(max_workers=min(slots, len(cells)), mp_context=mp.get_context("spawn"),
-                                initializer=_end_with_parent) as pool:
-        futures = {pool.submit(run_cell, c.name, c.config.to_dict(), str(study_dir / "runs" / c.name)): c
-                   for c in cells}
+    with cf.ProcessPoolExecutor(
+        max_workers=min(slots, len(cells)), mp_context=mp.get_context("spawn"), initializer=_end_with_parent
+    ) as pool:
+        futures = {
+            pool.submit(run_cell, c.name, c.config.to_dict(), str(study_dir / "runs" / c.name)): c for c in cells
+        }
         pending = set(futures)
         while pending:
             done, pending = cf.wait(pending, timeout=2.0, return_when=cf.FIRST_COMPLETED)
@@ -445,8 +550,12 @@ def _local_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: 
 def _mark_started(cells: list[Cell], study_dir: Path, tracker: _Tracker) -> None:
     """A cell runs while a process holds its run directory (queued work does not count)."""
     for c in cells:
-        if c.name not in tracker.running and c.name not in tracker.done and c.name not in tracker.failed \
-                and RunDir(study_dir / "runs" / c.name).is_locked():
+        if (
+            c.name not in tracker.running
+            and c.name not in tracker.done
+            and c.name not in tracker.failed
+            and RunDir(study_dir / "runs" / c.name).is_locked()
+        ):
             tracker.started(c.name)
 
 
@@ -471,8 +580,9 @@ def _end_with_parent() -> None:
         threading.Thread(target=watch, daemon=True).start()
 
 
-def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: float, address: str | None,
-               tracker: _Tracker) -> Iterator[CellOutcome]:
+def _ray_cells(
+    cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: float, address: str | None, tracker: _Tracker
+) -> Iterator[CellOutcome]:
     try:
         import ray
     except ImportError:
@@ -483,8 +593,9 @@ def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: fl
     if started_here:
         kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
         if address is None:
-            kwargs.update(address="local", num_cpus=max(1, int(round(slots * cpus_per_cell))),
-                          object_store_memory=100 * 1024**2)
+            kwargs.update(
+                address="local", num_cpus=max(1, int(round(slots * cpus_per_cell))), object_store_memory=100 * 1024**2
+            )
         else:
             kwargs["address"] = address
         try:
@@ -493,8 +604,9 @@ def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: fl
             raise ImapError(f"cannot start Ray ({'address ' + address if address else 'embedded'}): {exc}") from exc
     try:
         remote = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(run_cell)
-        refs = {remote.remote(c.name, c.config.to_dict(), str((study_dir / "runs" / c.name).resolve())): c
-                for c in cells}
+        refs = {
+            remote.remote(c.name, c.config.to_dict(), str((study_dir / "runs" / c.name).resolve())): c for c in cells
+        }
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1, timeout=2.0)
@@ -514,15 +626,23 @@ def _ray_cells(cells: list[Cell], study_dir: Path, slots: int, cpus_per_cell: fl
 
 #: The small files of a finished run that are worth keeping in a repository (no checkpoint, no TensorBoard).
 RECORD_FILES = ("config.json", "metrics.csv", "evaluation.json", "adversary.pt")
+#: What an unfinished cell needs to resume elsewhere (its adversary snapshots, if it takes any, stay behind).
+RESUME_FILES = ("config.json", "metrics.csv", "checkpoint.pt", "checkpoint.json")
 
 
-def copy_records(sources: list[Path], dest: Path) -> list[Path]:
+def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -> list[Path]:
     """Copy the finished runs under ``sources`` (study folders or run directories) into ``dest/<run name>/``
     as records: config, metrics, evaluation and the final adversary. A record replays its evaluation
-    (``imap-rl evaluate --adversary``) and feeds ``imap-rl report``; an existing record is left as it is."""
+    (``imap-rl evaluate --adversary``) and feeds ``imap-rl report``; an existing record is left as it is.
+
+    With ``unfinished``, also the last checkpoint of each unfinished run that has one (:data:`RESUME_FILES`,
+    replacing an older copy), so that a study's ``reuse`` resumes it on another machine; when the run later
+    finishes, its record replaces the checkpoint."""
+    import json
+
     from .report import find_runs
 
-    runs, _ = find_runs(sources)
+    runs, open_runs = find_runs(sources)
     written = []
     for run in runs:
         target = Path(dest) / run.path.name
@@ -533,5 +653,27 @@ def copy_records(sources: list[Path], dest: Path) -> list[Path]:
             raise ImapError(f"{run.path} lacks {', '.join(missing)}; not a finished run")
         for name in RECORD_FILES:
             atomic_write_bytes(target / name, (run.path / name).read_bytes())
+        for name in sorted(set(RESUME_FILES) - set(RECORD_FILES)):  # a checkpoint copied earlier is not needed now
+            (target / name).unlink(missing_ok=True)
+        written.append(target)
+    if not unfinished:
+        return written
+
+    def update(d: Path) -> int:
+        try:
+            return int(json.loads((d / "checkpoint.json").read_text())["update"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return -1
+
+    for path in open_runs:
+        target = Path(dest) / path.name
+        if not all((path / f).is_file() for f in RESUME_FILES) or (target / "evaluation.json").exists():
+            continue
+        if update(target) >= update(path):
+            continue
+        for name in RESUME_FILES:  # checkpoint.json last: a copy counts once it is there
+            if name != "checkpoint.json":
+                atomic_write_bytes(target / name, (path / name).read_bytes())
+        atomic_write_bytes(target / "checkpoint.json", (path / "checkpoint.json").read_bytes())
         written.append(target)
     return written

@@ -3,6 +3,7 @@
 The episode is the same as episode ``seed`` of ``imap-rl evaluate``: same reset seed,
 same deterministic victim, same attack.
 """
+
 from __future__ import annotations
 
 import io
@@ -13,12 +14,16 @@ from typing import Any
 
 import numpy as np
 
+from .blas import one_blas_thread
 from .errors import ImapError
 from .io import atomic_write_bytes
 from .threats import SlotThreat
 
 
-def record_episode(threat: SlotThreat, attack: Any, seed: int, max_steps: int = 1000) -> tuple[list[np.ndarray], dict[str, Any]]:
+@one_blas_thread
+def record_episode(
+    threat: SlotThreat, attack: Any, seed: int, max_steps: int = 1000
+) -> tuple[list[np.ndarray], dict[str, Any]]:
     """Frames of one episode in slot 0 and what happened (victim return, length, winner)."""
     threat.reset_slot(0, seed)
     mask = np.zeros(threat.num_envs, bool)
@@ -37,7 +42,7 @@ def record_episode(threat: SlotThreat, attack: Any, seed: int, max_steps: int = 
         frames.append(threat.render(0))
         if out.terminated[0] or out.truncated[0]:
             break
-    info = {"victim_return": ret, "length": steps}
+    info: dict[str, Any] = {"victim_return": ret, "length": steps}
     if out is not None and getattr(threat, "is_game", False):
         info["winner"] = "victim" if out.victim_won[0] else "adversary" if out.adversary_won[0] else None
     return frames, info
@@ -52,7 +57,8 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
         raise ImapError(f"video file must end in .mp4 or .gif, got {path.name}")
     if suffix == ".gif":
         buf = io.BytesIO()
-        imageio.mimsave(buf, frames, format="GIF", duration=1000 / fps, loop=0)
+        images: list[Any] = list(frames)
+        imageio.mimsave(buf, images, format="GIF", duration=1000 / fps, loop=0)
         atomic_write_bytes(path, buf.getvalue())
         return
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -61,7 +67,7 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
     try:
         with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", macro_block_size=8) as w:
             for f in frames:
-                w.append_data(f)
+                w.append_data(f)  # type: ignore[attr-defined]  # imageio's FFMPEG writer
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:

@@ -1,4 +1,5 @@
 """A FIFO ring buffer of float32 points with stable insertion ids (the kNN reference sets)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,21 +17,21 @@ class StateBuffer:
         self.total = 0  # points ever added; the live ones have ids total - size … total - 1
 
     def add(self, x: np.ndarray) -> None:
-        x = np.asarray(x, np.float32)[-self.capacity:]
+        x = np.asarray(x, np.float32)[-self.capacity :]
         end = self.pos + len(x)
         if end <= self.capacity:
-            self.data[self.pos:end] = x
+            self.data[self.pos : end] = x
         else:
             split = self.capacity - self.pos
-            self.data[self.pos:] = x[:split]
-            self.data[:end - self.capacity] = x[split:]
+            self.data[self.pos :] = x[:split]
+            self.data[: end - self.capacity] = x[split:]
         self.pos = end % self.capacity
         self.size = min(self.size + len(x), self.capacity)
         self.total += len(x)
 
     def view(self) -> np.ndarray:
         """The live points in storage order (for order-free uses such as exact search)."""
-        return self.data[:self.size]
+        return self.data[: self.size]
 
     def ordered(self) -> np.ndarray:
         """The live points oldest first."""
@@ -41,11 +42,18 @@ class StateBuffer:
         return self.total - self.size
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        return {"data": torch.from_numpy(self.ordered().copy()), "total": torch.tensor(self.total)}
+        """The live points in their storage order and the write position, so that a restored buffer
+        is laid out exactly as this one (searches over it then compute the same numbers)."""
+        return {
+            "data": torch.from_numpy(self.view().copy()),
+            "total": torch.tensor(self.total),
+            "pos": torch.tensor(self.pos),
+        }
 
     def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
         data = d["data"].numpy()
         self.size = len(data)
-        self.data[:self.size] = data
-        self.pos = self.size % self.capacity
+        self.data[: self.size] = data
+        # checkpoints without "pos" stored the points oldest first
+        self.pos = int(d["pos"]) if "pos" in d else self.size % self.capacity
         self.total = int(d["total"])

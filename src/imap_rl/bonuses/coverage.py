@@ -14,15 +14,24 @@ history while the simulation runs; ``finish`` adds the batch's neighbours among 
 history and batch) and leaves the index update (eviction, insertion, retraining) to the
 worker, where it overlaps the PPO update. Calling the estimator with a whole batch runs the
 same steps at once, so both give the same bonuses.
+
+:class:`CoverageBonus` is either estimator (or, in games, a mix of two) as the trainer's bonus.
 """
+
 from __future__ import annotations
 
 from concurrent.futures import Future
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
+from .base import Bonus, CollectedStep, Normalisers
 from .buffer import StateBuffer
+from .config import BonusConfig
+
+if TYPE_CHECKING:
+    from ..rollout import Rollout
 from .knn import EXACT_BELOW, NPROBE, GrowingIndex, background, bonus_from_distances, knn_distances, particle_bonus
 
 #: Fed points per background search job.
@@ -60,8 +69,17 @@ class StateCoverage:
 class PolicyCoverage:
     """PC: entropy of the policy cover, i.e. of all past states (capped FIFO history)."""
 
-    def __init__(self, dim: int, k: int = 10, capacity: int = 1_000_000, *, exact_below: int = EXACT_BELOW,
-                 nprobe: int = NPROBE, seed: int = 0, lists: str = "float32"):
+    def __init__(
+        self,
+        dim: int,
+        k: int = 10,
+        capacity: int = 1_000_000,
+        *,
+        exact_below: int = EXACT_BELOW,
+        nprobe: int = NPROBE,
+        seed: int = 0,
+        lists: str = "float32",
+    ):
         self.k = k
         self.history = StateBuffer(capacity, dim)
         self.index = GrowingIndex(dim, exact_below=exact_below, nprobe=nprobe, seed=seed, k=k + 1, lists=lists)
@@ -102,7 +120,7 @@ class PolicyCoverage:
             self._submit()
 
     def _submit(self) -> None:
-        pending = np.concatenate(self._fed)[self._queued:]
+        pending = np.concatenate(self._fed)[self._queued :]
         if len(pending):
             self._jobs.append(background().submit(self.index.search_chunk, pending, self.k + 1))
             self._queued += len(pending)
@@ -133,7 +151,7 @@ class PolicyCoverage:
         d2, ids = np.concatenate([d2, own_d2], 1), np.concatenate([ids, own_ids], 1)
         d2[ids < 0] = np.inf
         d2.partition(self.k, axis=1)
-        d2 = np.sort(d2[:, :self.k + 1], axis=1)
+        d2 = np.sort(d2[:, : self.k + 1], axis=1)
         self.history.add(points)
         short = ~np.isfinite(d2).all(1)  # probed lists held fewer than k + 1 points: answer those exactly
         if short.any():
@@ -149,13 +167,103 @@ class PolicyCoverage:
             self._maintenance.result()
             self._maintenance = None
 
-    def state_dict(self) -> dict[str, torch.Tensor]:
+    def state_dict(self) -> dict[str, object]:
         self.wait()
-        return self.history.state_dict()
+        return {**self.history.state_dict(), "index": self.index.state_dict()}
 
-    def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
+    def load_state_dict(self, d: dict[str, object]) -> None:
         self.wait()
-        self.history.load_state_dict(d)
-        self.index = GrowingIndex(self.index.dim, exact_below=self.index.exact_below, nprobe=self.index.max_nprobe,
-                                  seed=self.index.seed, k=self.index.k)
-        self.index.sync(self.history, self.history.view()[:0])
+        self.history.load_state_dict(d)  # type: ignore[arg-type]
+        self.index = GrowingIndex(
+            self.index.dim,
+            exact_below=self.index.exact_below,
+            nprobe=self.index.max_nprobe,
+            seed=self.index.seed,
+            k=self.index.k,
+            lists=self.index.lists,
+        )
+        if "index" in d:  # the index as it was: the same lists, the same answers
+            self.index.load_state_dict(d["index"], self.history)  # type: ignore[arg-type]
+        else:  # older checkpoints: retrained over the restored history
+            self.index.sync(self.history, self.history.view()[:0])
+
+
+class CoverageBonus(Bonus):
+    """IMAP-SC / IMAP-PC as the trainer's :class:`~.base.Bonus`: the kNN bonus of the states named by
+    ``BonusConfig.scored_state``; in games ``(1-ξ)·b(adversary) + ξ·b(victim)``.
+
+    PC points of a batch are normalised with the statistics as they stood when its collection began
+    (the first batch: as they stand at its end), so that they can be fed while the simulation runs;
+    with ``pc_background`` and a large enough history they are (the streamed path above)."""
+
+    active = True
+
+    def __init__(self, method: str, obs_dim: int, victim_obs_dim: int, cfg: BonusConfig, xi: float):
+        self.method, self.cfg, self.xi = method, cfg, xi
+        self.current = cfg.scored_state == "current"  # score s_t (else s_{t+1})
+
+        def make(d: int) -> StateCoverage | PolicyCoverage:
+            if method == "sc":
+                return StateCoverage(d, cfg.k, cfg.sc_recent)
+            return PolicyCoverage(d, cfg.k, cfg.pc_capacity, lists=cfg.pc_lists)
+
+        self.coverage: list[tuple[float, str, Any]] = []
+        if xi < 1:
+            self.coverage.append((1 - xi, "adversary", make(obs_dim)))
+        if xi > 0:
+            self.coverage.append((xi, "victim", make(victim_obs_dim)))
+        self.feeds_victim = any(source == "victim" for _, source, _ in self.coverage)
+        self._frozen: Normalisers | None = None
+        self._streaming = False
+
+    def start_batch(self, steps: int, update: int, norms: Normalisers) -> None:
+        self._frozen = norms.frozen() if self.method == "pc" and update > 0 else None
+        self._streaming = (
+            self._frozen is not None
+            and self.cfg.pc_background
+            and all(est.worth_streaming for _, _, est in self.coverage)
+        )
+        if self._streaming:
+            for _, _, est in self.coverage:
+                est.begin(steps)
+
+    def observe(self, step: CollectedStep) -> None:
+        if not self._streaming:
+            return
+        assert self._frozen is not None
+        if self.current:
+            states, victim_states = step.obs, step.victim_now
+        else:
+            states, victim_states = self._frozen.adversary_view(step.next_obs), step.victim_next
+        victim = self._frozen.victim_view(victim_states) if self.feeds_victim else None
+        for _, source, est in self.coverage:
+            est.feed(states if source == "adversary" else victim)
+
+    def rewards(self, batch: Rollout, norms: Normalisers, policy: Any) -> np.ndarray:
+        if self._streaming:  # the states were fed while collecting
+            self._streaming = False
+            out: Any = None
+            for w, _, est in self.coverage:
+                part = est.finish()
+                out = w * part.astype(np.float64) if out is None else out + w * part
+            return out
+        f = self._frozen or norms
+        if self.current:  # s_t as the policy saw it (normalised when collected)
+            states, victim_states = batch.flat("obs"), f.victim_view(batch.flat("vnow"))
+        else:
+            states, victim_states = f.adversary_view(batch.flat("next")), f.victim_view(batch.flat("vnext"))
+        return self.score(states, victim_states)
+
+    def score(self, states: np.ndarray, victim_states: np.ndarray) -> np.ndarray:
+        """The mixed bonus of a batch of normalised states (which join the estimators' reference sets)."""
+        out = np.zeros(len(states))
+        for w, source, est in self.coverage:
+            out += w * est(states if source == "adversary" else victim_states)
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {f"coverage.{i}": est.state_dict() for i, (_, _, est) in enumerate(self.coverage)}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        for i, (_, _, est) in enumerate(self.coverage):
+            est.load_state_dict(d[f"coverage.{i}"])

@@ -1,4 +1,4 @@
-"""k-nearest-neighbour particle estimator of state entropy (SPEC: k = 10).
+"""k-nearest-neighbour particle estimator of state entropy (k = 10, docs/design.md).
 
 ``b(x) = log(1 + mean_{j=1..k} ||x - y_(j)||_2)`` over a reference set Y with the query
 itself excluded. Queries are always members of Y here, so self-exclusion is "search
@@ -9,6 +9,7 @@ Backends (chosen by size in :class:`GrowingIndex`, figures in docs/performance.m
 exact search (faiss ``IndexFlatL2``, or chunked torch where faiss is missing) while the
 history is small, a faiss IVF index (approximate; its probes calibrated to recall@10 ≥ 0.96) once it is large.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -17,14 +18,15 @@ import os
 import threading
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 import torch
 
 from .buffer import StateBuffer
 
-# faiss's bundled OpenBLAS runs one thread: imap_rl/__init__.py sets OPENBLAS_NUM_THREADS
-# (any import of this module runs it first)
+# faiss's bundled OpenBLAS runs one thread while imap-rl computes (imap_rl.blas, threadpoolctl)
+faiss: Any  # typed as Any: faiss's SWIG stubs do not describe its numpy wrappers
 try:
     import faiss
 except ImportError:  # pragma: no cover - faiss-cpu is a dependency; torch is the fallback
@@ -53,7 +55,7 @@ def background() -> ThreadPoolExecutor:
 @contextlib.contextmanager
 def faiss_threads() -> Iterator[None]:
     # faiss and torch share one OpenMP runtime: setting faiss's thread count silently changes
-    # torch's too, which slows the small-network updates (design/performance.md). The
+    # torch's too, which slows the small-network updates (docs/performance.md). The
     # OpenMP thread count is per calling thread: the background worker keeps its own
     # (set once when it starts) and must not touch torch's, which is process-wide for MKL.
     if threading.current_thread() is not threading.main_thread():
@@ -67,8 +69,9 @@ def faiss_threads() -> Iterator[None]:
         torch.set_num_threads(torch_threads)
 
 
-def torch_knn_distances(queries: np.ndarray, reference: np.ndarray, k: int, *, query_chunk: int = 1024,
-                        ref_chunk: int = 16_384) -> np.ndarray:
+def torch_knn_distances(
+    queries: np.ndarray, reference: np.ndarray, k: int, *, query_chunk: int = 1024, ref_chunk: int = 16_384
+) -> np.ndarray:
     """Exact distances to the ``k`` nearest rows of ``reference`` (ascending), chunked both ways."""
     q = torch.from_numpy(np.ascontiguousarray(queries, np.float32))
     r_all = torch.from_numpy(np.ascontiguousarray(reference, np.float32))
@@ -76,13 +79,13 @@ def torch_knn_distances(queries: np.ndarray, reference: np.ndarray, k: int, *, q
     out = torch.empty(q.shape[0], k)
     r_sq_all = (r_all * r_all).sum(1)
     for i in range(0, q.shape[0], query_chunk):
-        qc = q[i:i + query_chunk]
+        qc = q[i : i + query_chunk]
         q_sq = (qc * qc).sum(1, keepdim=True)
         best = torch.empty(qc.shape[0], 0)
         for j in range(0, r_all.shape[0], ref_chunk):
-            d2 = (q_sq + r_sq_all[j:j + ref_chunk] - 2.0 * qc @ r_all[j:j + ref_chunk].T).clamp_min_(0.0)
+            d2 = (q_sq + r_sq_all[j : j + ref_chunk] - 2.0 * qc @ r_all[j : j + ref_chunk].T).clamp_min_(0.0)
             best = torch.cat([best, d2], 1).topk(min(k, best.shape[1] + d2.shape[1]), dim=1, largest=False).values
-        out[i:i + query_chunk] = best.sqrt()
+        out[i : i + query_chunk] = best.sqrt()
     return out.numpy()
 
 
@@ -116,17 +119,17 @@ TARGET_RECALL, TARGET_RHO, CALIBRATION_QUERIES = 0.96, 0.99, 256
 #: Candidates per wanted neighbour that a search takes from the lists and scores exactly.
 RERANK = 2
 #: How the IVF lists store the points: float32 (``IndexIVFFlat``) or float16 (``QT_fp16`` scalar
-#: quantizer, half the memory). Which scans faster depends on the CPU: on session 5's host float16
-#: took Ant's search from 1.33 to 0.89 s; on session 6's (AMD EPYC, AVX2) faiss's float16 scan ran
-#: at ~2 ns per dimension and float32 was 2.7× faster (docs/performance.md). float32 is the default.
+#: quantizer, half the memory). Which scans faster depends on the CPU: on one host float16 took Ant's
+#: search from 1.33 to 0.89 s; on another (AMD EPYC, AVX2) faiss's float16 scan ran at ~2 ns per
+#: dimension and float32 was 2.7× faster (docs/performance.md). float32 is the default.
 LISTS = ("float32", "float16")
 #: Retrain early when a search scanned this many times the points of ``nprobe`` average lists.
 MAX_SCAN_RATIO = 4.0
 #: From this (indexed) dimension on, and when a list is probed by this many queries of a chunk
 #: on average, background searches score each probed list against all its queries in one
 #: matrix product (Ant's 81 indexed dims, the games' 380) instead of faiss's per-query scan,
-#: which is memory-bound for long vectors. At 10^6 real states with float16 lists (docs/performance.md,
-#: session 6): Ant 81 dims 2.0 s grouped vs 5.4 s faiss per update; Hopper 11 dims 1.8 vs 0.94 s
+#: which is memory-bound for long vectors. At 10^6 real states with float16 lists (docs/performance.md):
+#: Ant 81 dims 2.0 s grouped vs 5.4 s faiss per update; Hopper 11 dims 1.8 vs 0.94 s
 #: (with float32 lists, grouped from 64 dims: Ant 1.86 s; faiss's float32 scan at 81 dims not timed).
 GROUPED_FROM_DIM, GROUPED_QUERIES_PER_LIST = 64, 16
 
@@ -175,8 +178,16 @@ class GrowingIndex:
     reduced index: the sync that would insert them retrains it with those dimensions.
     """
 
-    def __init__(self, dim: int, *, exact_below: int = EXACT_BELOW, nprobe: int = NPROBE, seed: int = 0, k: int = 11,
-                 lists: str = "float32"):
+    def __init__(
+        self,
+        dim: int,
+        *,
+        exact_below: int = EXACT_BELOW,
+        nprobe: int = NPROBE,
+        seed: int = 0,
+        k: int = 11,
+        lists: str = "float32",
+    ):
         if lists not in LISTS:
             raise ValueError(f"unknown list storage {lists!r}; choose from {', '.join(LISTS)}")
         self.dim, self.exact_below, self.max_nprobe, self.seed, self.k = dim, exact_below, nprobe, seed, k
@@ -185,7 +196,7 @@ class GrowingIndex:
         self.nprobe = nprobe
         self.calibration_recall = self.calibration_rho = float("nan")
         self.scan_ratio = 1.0  # points scanned per query / (nprobe · mean list size), last search
-        self.index = None
+        self.index: Any = None  # a faiss IndexIVF once trained
         self.trained_size = 0  # live points when the index was last trained …
         self.trained_total = 0  # … and points ever added by then
         self.trainings = 0
@@ -241,12 +252,13 @@ class GrowingIndex:
         """Exact squared distances (all dimensions, float32) from the buffer of the candidates
         ``ids`` (-1: none) of each query, and the ``k`` nearest of them, ascending."""
         buf = self._buffer
+        assert buf is not None  # set by sync() before any search
         rows = (buf.pos - (buf.total - ids)) % buf.capacity  # id -> slot of the ring buffer
         d2 = np.empty(ids.shape, np.float32)
         step = max(1, (1 << 22) // (ids.shape[1] * buf.dim))  # ~16 MB of gathered candidates at a time
         for i in range(0, len(ids), step):
-            diff = buf.data[rows[i:i + step]] - queries[i:i + step, None, :]
-            d2[i:i + step] = np.einsum("qcd,qcd->qc", diff, diff)
+            diff = buf.data[rows[i : i + step]] - queries[i : i + step, None, :]
+            d2[i : i + step] = np.einsum("qcd,qcd->qc", diff, diff)
         d2[ids < 0] = np.inf
         top = np.argsort(d2, axis=1, kind="stable")[:, :k]
         d2, ids = np.take_along_axis(d2, top, 1), np.take_along_axis(ids, top, 1)
@@ -270,8 +282,9 @@ class GrowingIndex:
         sample = reduced[rng.choice(older, size=min(older, 32 * nlist), replace=False)]
         quantizer = faiss.IndexFlatL2(len(self.kept))
         if self.lists == "float16":
-            index = faiss.IndexIVFScalarQuantizer(quantizer, len(self.kept), nlist, faiss.ScalarQuantizer.QT_fp16,
-                                                  faiss.METRIC_L2, False)
+            index = faiss.IndexIVFScalarQuantizer(
+                quantizer, len(self.kept), nlist, faiss.ScalarQuantizer.QT_fp16, faiss.METRIC_L2, False
+            )
         else:
             index = faiss.IndexIVFFlat(quantizer, len(self.kept), nlist, faiss.METRIC_L2)
         index.cp.seed, index.cp.niter, index.cp.min_points_per_centroid = self.seed, 10, 16
@@ -289,8 +302,9 @@ class GrowingIndex:
     def _calibrate(self, points: np.ndarray, recent: np.ndarray, rng: np.random.Generator) -> None:
         """The fewest probes (powers of two up to ``max_nprobe``) reaching TARGET_RECALL and
         TARGET_RHO for points the centroids were not trained on (``recent``, the newest ones)."""
-        probe = np.ascontiguousarray(recent[rng.choice(len(recent), min(len(recent), CALIBRATION_QUERIES),
-                                                       replace=False)], np.float32)
+        probe = np.ascontiguousarray(
+            recent[rng.choice(len(recent), min(len(recent), CALIBRATION_QUERIES), replace=False)], np.float32
+        )
         exact = knn_distances(probe, points, self.k)
         kth, b_exact = exact[:, -1:] * (1 + 1e-5), _ranks(bonus_from_distances(exact))
         nprobe = 1
@@ -303,6 +317,67 @@ class GrowingIndex:
             if good or nprobe >= self.max_nprobe:
                 return
             nprobe *= 2
+
+    def state_dict(self) -> dict[str, np.ndarray] | None:
+        """The IVF index as centroids and each list's ids in list order (the points themselves are the
+        mirrored buffer's), with the calibration and retraining bookkeeping; ``None`` while exact."""
+        if self.index is None:
+            return None
+        inv = self.index.invlists
+        sizes = np.array([inv.list_size(j) for j in range(self.index.nlist)], np.int64)
+        ids = np.concatenate(
+            [
+                faiss.rev_swig_ptr(inv.get_ids(j), int(n)).copy() if n else np.zeros(0, np.int64)
+                for j, n in enumerate(sizes)
+            ]
+        )
+        centroids = self._quantizer.reconstruct_n(0, self._quantizer.ntotal)
+        return {
+            "centroids": centroids,
+            "sizes": sizes,
+            "ids": ids,
+            "kept": self.kept,
+            "dropped": self.dropped,
+            "constants": self.constants,
+            "scalars": np.array(
+                [self.nprobe, self.trained_size, self.trained_total, self.trainings, self.removed_below], np.int64
+            ),
+            "floats": np.array([self.calibration_recall, self.calibration_rho, self.scan_ratio]),
+        }
+
+    def load_state_dict(self, d: dict[str, np.ndarray] | None, buffer: StateBuffer) -> None:
+        """Rebuild the index of :meth:`state_dict` over ``buffer`` (restored first): the same centroids and
+        the same points in the same order in every list, so searches give the same answers."""
+        if d is None or faiss is None:  # exact search (or no faiss here): nothing to restore
+            self.index = None
+            self.sync(buffer, buffer.view()[:0])
+            return
+        self._buffer = buffer
+        self.kept, self.dropped = np.asarray(d["kept"], np.int64), np.asarray(d["dropped"], np.int64)
+        self.constants = np.asarray(d["constants"], np.float32)
+        centroids = np.ascontiguousarray(d["centroids"], np.float32)
+        dim, nlist = len(self.kept), len(centroids)
+        quantizer = faiss.IndexFlatL2(dim)
+        quantizer.add(centroids)
+        if self.lists == "float16":
+            index = faiss.IndexIVFScalarQuantizer(
+                quantizer, dim, nlist, faiss.ScalarQuantizer.QT_fp16, faiss.METRIC_L2, False
+            )
+        else:
+            index = faiss.IndexIVFFlat(quantizer, dim, nlist, faiss.METRIC_L2)
+        index.is_trained = True
+        ids = np.ascontiguousarray(d["ids"], np.int64)
+        assign = np.ascontiguousarray(np.repeat(np.arange(nlist, dtype=np.int64), np.asarray(d["sizes"])))
+        rows = (buffer.pos - (buffer.total - ids)) % buffer.capacity
+        points = self._reduce(buffer.data[rows])
+        with faiss_threads():
+            index.add_core(len(ids), faiss.swig_ptr(points), faiss.swig_ptr(ids), faiss.swig_ptr(assign))
+        (self.nprobe, self.trained_size, self.trained_total, self.trainings, self.removed_below) = (
+            int(x) for x in d["scalars"]
+        )
+        self.calibration_recall, self.calibration_rho, self.scan_ratio = (float(x) for x in d["floats"])
+        index.nprobe = self.nprobe
+        self.index, self._quantizer = index, quantizer
 
     def evict_below(self, first_id: int) -> None:
         """Remove the points with ids below ``first_id`` (evicted by the FIFO) from the IVF index."""
@@ -322,7 +397,8 @@ class GrowingIndex:
         queries = self._reduce(full)
         with faiss_threads():
             coarse, probes = self._quantizer.search(queries, self.index.nprobe)
-        if self.index.d >= GROUPED_FROM_DIM and len(queries) * self.index.nprobe >= GROUPED_QUERIES_PER_LIST * self.index.nlist:
+        per_list = len(queries) * self.index.nprobe / self.index.nlist  # queries probing each list, on average
+        if self.index.d >= GROUPED_FROM_DIM and per_list >= GROUPED_QUERIES_PER_LIST:
             d2, ids, scanned = self._search_grouped(queries, RERANK * k, probes)
         else:
             stats = faiss.cvar.indexIVF_stats
@@ -366,12 +442,13 @@ class GrowingIndex:
             scanned += n * len(rows)
         best_d, srt = best_d.sort(1)
         ids = best_i.gather(1, srt).numpy()
-        d2 = best_d.numpy()
-        ids[~np.isfinite(d2)] = -1
-        return d2, ids, scanned
+        dist = best_d.numpy()
+        ids[~np.isfinite(dist)] = -1
+        return dist, ids, scanned
 
-    def search_within(self, points: np.ndarray, first_id: int, k: int, probes: np.ndarray,
-                      coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def search_within(
+        self, points: np.ndarray, first_id: int, k: int, probes: np.ndarray, coarse: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """IVF search of ``points`` among themselves, routed by the index's own centroids
         (``probes``/``coarse``: their probed lists from :meth:`search_chunk`, the first one each
         point's own): merged with :meth:`search_chunk` over the indexed points, it is the search

@@ -1,4 +1,5 @@
 """Two-player MuJoCo games ported from gym_compete onto the official bindings (PettingZoo Parallel API)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,16 +22,29 @@ class GameSpec:
     zoo_opponent: str  # the zoo policy of the adversary's role (the baseline opponent)
 
 
-GAMES: dict[str, GameSpec] = {g.name: g for g in [
-    GameSpec("you-shall-not-pass", YouShallNotPass, "multicomp/assets/world_body.humanoid_body.humanoid_body.xml",
-             victim_role="runner", adversary_role="blocker",
-             victim="zoo:multicomp/YouShallNotPassHumans-v0/agent2_parameters-v1.pkl",
-             zoo_opponent="zoo:multicomp/YouShallNotPassHumans-v0/agent1_parameters-v1.pkl"),
-    GameSpec("kick-and-defend", KickAndDefend, "multicomp/assets/world_body_football.humanoid_body.humanoid_body.xml",
-             victim_role="kicker", adversary_role="keeper",
-             victim="zoo:multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl",
-             zoo_opponent="zoo:multicomp/KickAndDefend-v0/agent2_parameters-v1.pkl"),
-]}
+GAMES: dict[str, GameSpec] = {
+    g.name: g
+    for g in [
+        GameSpec(
+            "you-shall-not-pass",
+            YouShallNotPass,
+            "multicomp/assets/world_body.humanoid_body.humanoid_body.xml",
+            victim_role="runner",
+            adversary_role="blocker",
+            victim="zoo:multicomp/YouShallNotPassHumans-v0/agent2_parameters-v1.pkl",
+            zoo_opponent="zoo:multicomp/YouShallNotPassHumans-v0/agent1_parameters-v1.pkl",
+        ),
+        GameSpec(
+            "kick-and-defend",
+            KickAndDefend,
+            "multicomp/assets/world_body_football.humanoid_body.humanoid_body.xml",
+            victim_role="kicker",
+            adversary_role="keeper",
+            victim="zoo:multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl",
+            zoo_opponent="zoo:multicomp/KickAndDefend-v0/agent2_parameters-v1.pkl",
+        ),
+    ]
+}
 
 
 def scene_xml(spec: GameSpec, zoo_dir: Path | None = None) -> str:

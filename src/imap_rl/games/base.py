@@ -5,6 +5,7 @@ observation layout of each agent and the win rule. Rewards are zero-sum and spar
 +1 for the winner and -1 for the loser when the episode ends, 0 otherwise (and for a
 draw). ``info[agent]["winner"]`` names the winning agent (or ``None``).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -37,7 +38,7 @@ class Game(ParallelEnv):
         self.render_mode = render_mode
         self._rng = np.random.default_rng()
         self._t = 0
-        self._renderer = None
+        self._renderer: Any = None  # a mujoco.Renderer once render() is called
         self.act_dim = self.scene.agents[0].ctrl.stop - self.scene.agents[0].ctrl.start
         self._obs_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float64)
         self._act_space = gym.spaces.Box(-CTRL_LIMIT, CTRL_LIMIT, (self.act_dim,), np.float32)
@@ -65,7 +66,8 @@ class Game(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         m, d = self.scene.model, self.scene.data
-        d.qpos[:] = m.qpos0 + self._rng.uniform(-INIT_QPOS_NOISE, INIT_QPOS_NOISE, m.nq)  # quaternions left unnormalised
+        # quaternions left unnormalised
+        d.qpos[:] = m.qpos0 + self._rng.uniform(-INIT_QPOS_NOISE, INIT_QPOS_NOISE, m.nq)
         d.qvel[:] = self._rng.normal(0.0, INIT_QVEL_STD, m.nv)
         d.ctrl[:] = 0
         self.place(self._rng)
@@ -105,7 +107,7 @@ class Game(ParallelEnv):
     def _observations(self) -> dict[str, np.ndarray]:
         return {a: self.observe(i) for i, a in enumerate(self.possible_agents)}
 
-    def render(self) -> np.ndarray | None:
+    def render(self) -> np.ndarray:
         import mujoco
 
         if self._renderer is None:

@@ -11,6 +11,7 @@ Observation (384): own qpos from z on (22) | own qvel, cinert, cvel, qfrc_actuat
 clipped cfrc_ext | opponent qpos with x, y relative to own | ball position relative to
 own x, y, and ball z | 4 - ball x | 3 - ball y | -3 - ball y.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,8 +32,8 @@ class KickAndDefend(Game):
     def place(self, rng: np.random.Generator) -> None:
         q, v = self.scene.data.qpos, self.scene.data.qvel
         kicker, keeper = self.scene.agents[KICKER].qpos.start, self.scene.agents[KEEPER].qpos.start
-        q[kicker:kicker + 2] = rng.uniform(-3.5, -0.5), rng.uniform(-2, 2)
-        q[keeper:keeper + 2] = rng.uniform(1.6, 3.5), rng.uniform(-2, 2)
+        q[kicker : kicker + 2] = rng.uniform(-3.5, -0.5), rng.uniform(-2, 2)
+        q[keeper : keeper + 2] = rng.uniform(1.6, 3.5), rng.uniform(-2, 2)
         q[0:3] = rng.uniform(-2, 1), rng.uniform(-4, 4), 0.35
         if v[0] < 0:
             v[0:3] = 0.1
@@ -45,8 +46,16 @@ class KickAndDefend(Game):
         opp[:2] -= own[:2]
         ball, _ = self.ball()
         rel_ball = np.array([ball[0] - own[0], ball[1] - own[1], ball[2]])
-        return np.concatenate([own[2:], self.qvel(i), self.scene.body_block(i), opp, rel_ball,
-                               [GOAL_X - ball[0], POST_Y - ball[1], -POST_Y - ball[1]]])
+        return np.concatenate(
+            [
+                own[2:],
+                self.qvel(i),
+                self.scene.body_block(i),
+                opp,
+                rel_ball,
+                [GOAL_X - ball[0], POST_Y - ball[1], -POST_Y - ball[1]],
+            ]
+        )
 
     def outcome(self, timed_out: bool) -> tuple[bool, int | None]:
         # gym_compete's order: a goal counts even on the last step; then every keeper win

@@ -1,5 +1,5 @@
 """MuJoCo scenes of the gym_compete games on the official bindings, with the two fixes the
-public victims need (``design/multiagent.md``).
+public victims need (``docs/design.md``, "Two-player games").
 
 1. **Legacy capsule inertia.** MuJoCo ≤ 2.1.1 treated a capsule of radius r and cylinder
    half-length h as a solid cylinder of height H = 2h + r (density 1000). The zoo
@@ -12,6 +12,7 @@ public victims need (``design/multiagent.md``).
 Physics settings come from the scene files (RK4, timestep 0.003, PGS, 1000 iterations);
 one environment step is ``FRAME_SKIP = 5`` MuJoCo steps.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -87,7 +88,7 @@ class AgentIndex:
     torso: int
 
     @classmethod
-    def find(cls, model: mujoco.MjModel, prefix: str) -> "AgentIndex":
+    def find(cls, model: mujoco.MjModel, prefix: str) -> AgentIndex:
         name = lambda kind, i: mujoco.mj_id2name(model, kind, i) or ""  # noqa: E731
         bodies = np.array([b for b in range(model.nbody) if name(mujoco.mjtObj.mjOBJ_BODY, b).startswith(prefix)])
         joints = [j for j in range(model.njnt) if name(mujoco.mjtObj.mjOBJ_JOINT, j).startswith(prefix)]
@@ -96,8 +97,13 @@ class AgentIndex:
         v0 = model.jnt_dofadr[joints[0]]
         nq = sum({0: 7, 1: 4, 2: 1, 3: 1}[model.jnt_type[j]] for j in joints)
         nv = sum({0: 6, 1: 3, 2: 1, 3: 1}[model.jnt_type[j]] for j in joints)
-        return cls(bodies, slice(q0, q0 + nq), slice(v0, v0 + nv), slice(acts[0], acts[-1] + 1),
-                   int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + "torso")))
+        return cls(
+            bodies,
+            slice(q0, q0 + nq),
+            slice(v0, v0 + nv),
+            slice(acts[0], acts[-1] + 1),
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + "torso")),
+        )
 
 
 class Scene:
@@ -122,8 +128,14 @@ class Scene:
     def body_block(self, agent: int) -> np.ndarray:
         """cinert (130) | cvel (78) | qfrc_actuator (23) | clipped cfrc_ext (78) of one agent."""
         a, d = self.agents[agent], self.data
-        return np.concatenate([d.cinert[a.bodies].ravel(), d.cvel[a.bodies].ravel(), d.qfrc_actuator[a.qvel],
-                               np.clip(d.cfrc_ext[a.bodies], -1.0, 1.0).ravel()])
+        return np.concatenate(
+            [
+                d.cinert[a.bodies].ravel(),
+                d.cvel[a.bodies].ravel(),
+                d.qfrc_actuator[a.qvel],
+                np.clip(d.cfrc_ext[a.bodies], -1.0, 1.0).ravel(),
+            ]
+        )
 
     def agent_mass(self, agent: int) -> float:
         return float(self.model.body_mass[self.agents[agent].bodies].sum())

@@ -8,6 +8,7 @@ runner falls (torso z ≤ 0.3) or time runs out. Observation (380 per agent): ow
 its 13 bodies | opponent qpos (24). As in the original, no ``mj_forward`` runs between the
 step and the observation: positions are new, derived quantities come from the step.
 """
+
 from __future__ import annotations
 
 import numpy as np

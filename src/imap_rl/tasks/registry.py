@@ -5,14 +5,16 @@
 * Ant uses ``use_contact_forces=True`` for the 111-dim observation of the zoo victims.
 * ε is the radius of the ℓ∞ ball in the victim's normalised observation space.
 * The adversary's extrinsic reward is a black-box surrogate of victim failure computed
-  from the forward velocity only, never the victim's training reward (SPEC "Objective"):
+  from the forward velocity only, never the victim's training reward (docs/design.md, "Objective"):
   ``r_ex = vel_coef·vx + alive_coef`` per step.
 """
+
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -49,8 +51,9 @@ class Task:
     def make_env(self, render_mode: str | None = None) -> gym.Env:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # v4 deprecation notice: v4 is chosen on purpose (see module doc)
-            env = gym.make(self.env_id, render_mode=render_mode, max_episode_steps=self.max_episode_steps,
-                           **self.env_kwargs)
+            env = gym.make(
+                self.env_id, render_mode=render_mode, max_episode_steps=self.max_episode_steps, **self.env_kwargs
+            )
         assert env.observation_space.shape == (self.obs_dim,), env.observation_space.shape
         return env
 
@@ -63,9 +66,16 @@ class Task:
         return self.vel_coef * np.asarray(vx, dtype=np.float64) + self.alive_coef
 
     @staticmethod
-    def from_env(make_env: Callable[[], gym.Env], *, name: str, eps: float, vel_coef: float = -1.0,
-                 alive_coef: float = 0.0, velocity: Callable[[dict[str, Any]], float] | None = None,
-                 default_victim: str = "") -> Task:
+    def from_env(
+        make_env: Callable[[], gym.Env],
+        *,
+        name: str,
+        eps: float,
+        vel_coef: float = -1.0,
+        alive_coef: float = 0.0,
+        velocity: Callable[[dict[str, Any]], float] | None = None,
+        default_victim: str = "",
+    ) -> Task:
         """A task over any Gymnasium env with a flat Box observation and action (the observation and
         action threats; simulated with ``env.step``). The adversary's black-box reward per step is
         ``vel_coef·v + alive_coef`` with ``v = velocity(info)`` (default: ``info["x_velocity"]``, which
@@ -73,16 +83,32 @@ class Task:
         env = make_env()
         try:
             obs_space, act_space = env.observation_space, env.action_space
-            if not (isinstance(obs_space, gym.spaces.Box) and isinstance(act_space, gym.spaces.Box)
-                    and len(obs_space.shape) == 1 and len(act_space.shape) == 1):
-                raise ImapError(f"Task.from_env({name}): needs flat Box observation and action spaces, got "
-                                f"{obs_space} and {act_space}")
+            if not (
+                isinstance(obs_space, gym.spaces.Box)
+                and isinstance(act_space, gym.spaces.Box)
+                and len(obs_space.shape) == 1
+                and len(act_space.shape) == 1
+            ):
+                raise ImapError(
+                    f"Task.from_env({name}): needs flat Box observation and action spaces, got "
+                    f"{obs_space} and {act_space}"
+                )
             limit = env.spec.max_episode_steps if env.spec is not None and env.spec.max_episode_steps else 10**9
         finally:
             env.close()
-        return EnvTask(name, f"{name}-custom", obs_space.shape[0], act_space.shape[0], eps=eps, vel_coef=vel_coef,
-                       alive_coef=alive_coef, max_episode_steps=limit, default_victim=default_victim,
-                       factory=make_env, velocity=velocity)
+        return EnvTask(
+            name,
+            f"{name}-custom",
+            obs_space.shape[0],
+            act_space.shape[0],
+            eps=eps,
+            vel_coef=vel_coef,
+            alive_coef=alive_coef,
+            max_episode_steps=limit,
+            default_victim=default_victim,
+            factory=make_env,
+            velocity=velocity,
+        )
 
 
 @dataclass(frozen=True)
@@ -100,19 +126,50 @@ class EnvTask(Task):
         if self.velocity is not None:
             return float(self.velocity(info))
         if "x_velocity" not in info:
-            raise ImapError(f"task {self.name}: its env reports no info['x_velocity']; give Task.from_env a "
-                            "velocity=... function (the adversary's black-box reward reads it)")
+            raise ImapError(
+                f"task {self.name}: its env reports no info['x_velocity']; give Task.from_env a "
+                "velocity=... function (the adversary's black-box reward reads it)"
+            )
         return float(info["x_velocity"])
 
 
-TASKS: dict[str, Task] = {t.name: t for t in [
-    Task("hopper", "Hopper-v4", 11, 3, eps=0.075, vel_coef=-0.1, alive_coef=-1.0, default_victim="builtin:hopper"),
-    Task("walker2d", "Walker2d-v4", 17, 6, eps=0.05, vel_coef=-0.1, alive_coef=-1.0, default_victim="zoo:PPO/walker2d"),
-    Task("halfcheetah", "HalfCheetah-v4", 17, 6, eps=0.15, vel_coef=-1.0, alive_coef=0.0,
-         default_victim="zoo:PPO/halfcheetah"),
-    Task("ant", "Ant-v4", 111, 8, eps=0.15, vel_coef=-1.0, alive_coef=0.0, env_kwargs={"use_contact_forces": True},
-         default_victim="zoo:PPO/ant"),
-]}
+TASKS: dict[str, Task] = {
+    t.name: t
+    for t in [
+        Task("hopper", "Hopper-v4", 11, 3, eps=0.075, vel_coef=-0.1, alive_coef=-1.0, default_victim="builtin:hopper"),
+        Task(
+            "walker2d",
+            "Walker2d-v4",
+            17,
+            6,
+            eps=0.05,
+            vel_coef=-0.1,
+            alive_coef=-1.0,
+            default_victim="zoo:PPO/walker2d",
+        ),
+        Task(
+            "halfcheetah",
+            "HalfCheetah-v4",
+            17,
+            6,
+            eps=0.15,
+            vel_coef=-1.0,
+            alive_coef=0.0,
+            default_victim="zoo:PPO/halfcheetah",
+        ),
+        Task(
+            "ant",
+            "Ant-v4",
+            111,
+            8,
+            eps=0.15,
+            vel_coef=-1.0,
+            alive_coef=0.0,
+            env_kwargs={"use_contact_forces": True},
+            default_victim="zoo:PPO/ant",
+        ),
+    ]
+}
 
 
 @dataclass(frozen=True)
@@ -136,10 +193,15 @@ class GameTask:
         return self.game.victim
 
 
-GAME_TASKS: dict[str, GameTask] = {t.name: t for t in [
-    GameTask("you-shall-not-pass", 380, 17), GameTask("kick-and-defend", 384, 17)]}
-_GAME_SPELLINGS = {"youshallnotpass": "you-shall-not-pass", "ysnp": "you-shall-not-pass",
-                   "kickanddefend": "kick-and-defend", "kad": "kick-and-defend"}
+GAME_TASKS: dict[str, GameTask] = {
+    t.name: t for t in [GameTask("you-shall-not-pass", 380, 17), GameTask("kick-and-defend", 384, 17)]
+}
+_GAME_SPELLINGS = {
+    "youshallnotpass": "you-shall-not-pass",
+    "ysnp": "you-shall-not-pass",
+    "kickanddefend": "kick-and-defend",
+    "kad": "kick-and-defend",
+}
 
 
 def _key(name: str) -> str:
@@ -161,3 +223,65 @@ def resolve_task(name: str | Task | GameTask) -> Task | GameTask:
         return name
     game = _GAME_SPELLINGS.get(_key(name))
     return GAME_TASKS[game] if game else get_task(name)
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """One line of ``imap-rl tasks``: what a task is and which victims attack it here."""
+
+    name: str
+    kind: str
+    """``single-agent`` (observation / action threat) or ``game`` (the adversary plays the opponent)."""
+    obs_dim: int
+    act_dim: int
+    eps: float | None
+    """The observation threat's default ε (None in games)."""
+    horizon: int
+    score: str
+    """What the victim is scored by: its return, or in games whether it wins (the adversary's ASR)."""
+    victims: tuple[str, ...]
+    """Victim specs known for the task (the built-in one, the zoo's), each marked whether its file is here."""
+
+
+def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
+    """Every registered task with its victims (``present``: the victim's file is in a zoo directory here)."""
+    from ..games.base import Game
+    from ..zoo.manifest import find_entry, locate, victim_aliases
+
+    def mark(spec: str) -> str:
+        if not spec.startswith("zoo:"):
+            return spec
+        name = spec[4:]
+        entry = find_entry(victim_aliases().get(name, name))
+        return spec + ("" if locate(entry, zoo_dir) else " (not here)")
+
+    out = []
+    for t in TASKS.values():
+        names = [f"zoo:{a}" for a in victim_aliases() if a.endswith(f"/{t.name}")]
+        specs = [*(["builtin:hopper"] if t.name == "hopper" else []), *names]
+        out.append(
+            TaskInfo(
+                t.name,
+                "single-agent",
+                t.obs_dim,
+                t.act_dim,
+                t.eps,
+                t.max_episode_steps,
+                "victim return",
+                tuple(mark(s) for s in specs),
+            )
+        )
+    for g in GAME_TASKS.values():
+        out.append(
+            TaskInfo(
+                g.name,
+                "game",
+                g.obs_dim,
+                g.act_dim,
+                None,
+                Game.max_steps,
+                "victim wins (ASR)",
+                (mark(g.default_victim),),
+            )
+        )
+    return out

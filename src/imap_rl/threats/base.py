@@ -8,12 +8,15 @@ PPO trainer and one evaluation loop serve every threat model.
 primitives (``reset_slot``, ``step_slots``) that a concrete threat provides; evaluation
 uses the same primitives to run seeded episodes.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+
+from .envstate import recurrent_state, rng_state, set_recurrent_state, set_rng_state
 
 
 @dataclass
@@ -68,6 +71,10 @@ class ThreatEnv(Protocol):
     act_dim: int
     victim_obs_dim: int
 
+    @property
+    def victim(self) -> Any:
+        """The victim under attack (its ``description``; its ``files`` where it was loaded from files)."""
+
     def reset(self, seed: int) -> np.ndarray:
         """Start all environments; env j is seeded with ``seed + j``. Returns adversary observations."""
 
@@ -82,8 +89,10 @@ class SlotThreat:
 
     num_envs: int
     obs_dim: int
+    act_dim: int
     victim_obs_dim: int
     is_game: bool = False
+    _victim: Any  # the Victim under attack (set by the subclass)
 
     def _init_slots(self, n: int) -> None:
         self.num_envs = n
@@ -99,8 +108,15 @@ class SlotThreat:
     def step_slots(self, actions: np.ndarray, active: np.ndarray) -> SlotStep:
         raise NotImplementedError
 
+    def render(self, j: int) -> np.ndarray:
+        """An RGB frame of slot ``j`` (threats built with ``render_mode="rgb_array"``)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
     @property
-    def victim(self):  # noqa: ANN201 - set by subclasses
+    def victim(self) -> Any:
         return self._victim
 
     @property
@@ -114,6 +130,40 @@ class SlotThreat:
         self._ep[:, mask] = 0
         self._victim.reset(mask)
 
+    _SLOT_ARRAYS: tuple[str, ...] = ("_obs", "_vobs", "_vstart", "_ep")
+
+    def _env_states(self) -> list[Any] | None:
+        """Each environment's own state (:mod:`.envstate`), or ``None`` if one cannot be read."""
+        return None
+
+    def _set_env_states(self, states: list[Any]) -> None:
+        raise NotImplementedError
+
+    def get_state(self) -> dict[str, Any] | None:
+        """Everything the next ``step`` depends on — the slots, their episodes so far, the victim's memory,
+        the environments' physics and random generators — for an exact resume; ``None`` if some part
+        cannot be read (the trainer then restarts the environments on resume)."""
+        envs, victim = self._env_states(), recurrent_state(self._victim)
+        if envs is None or victim is None:
+            return None
+        return {
+            "slots": {k: getattr(self, k).copy() for k in self._SLOT_ARRAYS},
+            "envs": envs,
+            "victim": victim,
+            "victim_rng": rng_state(getattr(self, "victim_rng", None)),
+        }
+
+    def set_state(self, d: dict[str, Any]) -> None:
+        """Restore :meth:`get_state` (into a threat built with the same task, victim and number of envs)."""
+        if len(d["envs"]) != self.num_envs:
+            raise ValueError(f"the state holds {len(d['envs'])} environments, this threat {self.num_envs}")
+        self._set_env_states(d["envs"])
+        for k, v in d["slots"].items():
+            getattr(self, k)[...] = v
+        self._victim.reset(np.ones(self.num_envs, bool))  # sized for this batch, then overwritten
+        set_recurrent_state(self._victim, d["victim"])
+        set_rng_state(getattr(self, "victim_rng", None), d["victim_rng"])
+
     def reset(self, seed: int) -> np.ndarray:
         for j in range(self.num_envs):
             self.reset_slot(j, seed + j)
@@ -123,17 +173,28 @@ class SlotThreat:
     def step(self, actions: np.ndarray) -> StepBatch:
         out = self.step_slots(actions, np.ones(self.num_envs, bool))
         self._ep += np.stack([out.victim_reward, out.reward, np.ones(self.num_envs)])
-        batch = StepBatch(obs=out.obs.copy(), next_obs=out.obs.copy(), victim_next_obs=out.victim_obs.copy(),
-                          victim_start_obs=self._vstart.copy(), reward=out.reward.astype(np.float32),
-                          terminated=out.terminated.copy(), truncated=out.truncated.copy())
+        batch = StepBatch(
+            obs=out.obs.copy(),
+            next_obs=out.obs.copy(),
+            victim_next_obs=out.victim_obs.copy(),
+            victim_start_obs=self._vstart.copy(),
+            reward=out.reward.astype(np.float32),
+            terminated=out.terminated.copy(),
+            truncated=out.truncated.copy(),
+        )
         done = out.terminated | out.truncated
         if done.any():
             for j in np.flatnonzero(done):
-                batch.episodes.append(EpisodeRecord(
-                    float(self._ep[0, j]), int(self._ep[2, j]), float(self._ep[1, j]),
-                    success=bool(out.victim_won[j]) if self.is_game else None,
-                    adversary_won=bool(out.adversary_won[j]) if self.is_game else None))
-                self.reset_slot(j, None)
+                batch.episodes.append(
+                    EpisodeRecord(
+                        float(self._ep[0, j]),
+                        int(self._ep[2, j]),
+                        float(self._ep[1, j]),
+                        success=bool(out.victim_won[j]) if self.is_game else None,
+                        adversary_won=bool(out.adversary_won[j]) if self.is_game else None,
+                    )
+                )
+                self.reset_slot(int(j), None)
             self.begin_episodes(done)
             batch.obs = self._obs.copy()
         return batch

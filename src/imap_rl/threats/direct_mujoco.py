@@ -1,7 +1,7 @@
 """Direct stepping of the Gymnasium v4 MuJoCo tasks, vectorised over environments.
 
 Gymnasium's ``env.step`` spends about as long in Python (wrappers, ``is_healthy`` twice,
-``state_vector``, ``_get_obs``) as MuJoCo spends simulating (design/performance.md). This
+``state_vector``, ``_get_obs``) as MuJoCo spends simulating (docs/performance.md). This
 module steps the same ``MjModel``/``MjData`` of the Gymnasium environments with the same
 calls (``data.ctrl[:] = a``; ``mj_step(nstep=frame_skip)``; ``mj_rnePostConstraint``) and
 computes the observation, reward, termination and forward velocity of every environment
@@ -17,9 +17,11 @@ processes, and since the environments are independent the results do not change.
 Only the four tasks of the paper (Hopper, Walker2d, HalfCheetah, Ant v4) are handled;
 :func:`direct_stepper` returns ``None`` for anything else and the caller keeps ``env.step``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -47,12 +49,15 @@ class DirectStepper:
         self.kind = kind
         self.threads = max(1, min(threads, len(envs)))
         self._sim = SimThreads(self.threads, self.chunk, "mj_step")
-        self.u = [e.unwrapped for e in envs]
+        self.u: list[Any] = [e.unwrapped for e in envs]  # MujocoEnv: model, data, frame_skip, dt
         u0 = self.u[0]
         self.model = u0.model
         self.frame_skip, self.dt = u0.frame_skip, u0.dt
-        self.p = {k: getattr(u0, k) for k in vars(u0) if k.startswith("_") and not k.startswith("__")
-                  and isinstance(getattr(u0, k), (bool, int, float, tuple))}
+        self.p = {
+            k: getattr(u0, k)
+            for k in vars(u0)
+            if k.startswith("_") and not k.startswith("__") and isinstance(getattr(u0, k), (bool, int, float, tuple))
+        }
         if not self.p.get("_exclude_current_positions_from_observation", True):
             raise ValueError("direct stepping needs the default observation (positions excluded)")
         if kind == "Ant":

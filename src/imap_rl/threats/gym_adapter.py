@@ -4,9 +4,11 @@ This is how a Stable-Baselines3 user would run SA-RL on our threat models
 (``DummyVecEnv([lambda: AdversaryEnv(...)] * n)``); ``benchmarks/throughput.py`` uses
 it as the reference the attack trainer is compared with.
 """
+
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -32,8 +34,13 @@ class AdversaryEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         out = self.threat.step_slots(np.asarray(action, np.float32)[None], self._all)
-        return (out.obs[0].copy(), float(out.reward[0]), bool(out.terminated[0]), bool(out.truncated[0]),
-                {"victim_reward": float(out.victim_reward[0])})
+        return (
+            out.obs[0].copy(),
+            float(out.reward[0]),
+            bool(out.terminated[0]),
+            bool(out.truncated[0]),
+            {"victim_reward": float(out.victim_reward[0])},
+        )
 
     def close(self) -> None:
         self.threat.close()

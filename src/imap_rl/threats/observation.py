@@ -1,4 +1,4 @@
-"""Observation perturbation (SPEC "Threat models", 1).
+"""Observation perturbation (docs/design.md, "Threat models", 1).
 
 The adversary outputs ``a ∈ [-1, 1]^d``; the victim receives
 ``clip(norm_v(s) + ε·Π(a), -c, c)`` where ``norm_v`` is the victim's own normaliser, so
@@ -6,6 +6,7 @@ the ε-ball lives in the victim's normalised space as in the public zoo and the 
 ``Π`` is the identity for ℓ∞ (``a`` already lies in the unit cube) and the projection
 onto the unit ℓ2 ball for ℓ2.
 """
+
 from __future__ import annotations
 
 from typing import Literal

@@ -5,7 +5,10 @@ deterministically on its own observation. The adversary's extrinsic reward is +1
 wins and -1 when the victim wins, at the episode's end (0 otherwise, and for a draw).
 Adversary outputs in [-1, 1] are scaled to the ±0.4 control range.
 """
+
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -14,6 +17,7 @@ from ..games.base import CTRL_LIMIT
 from ..victims import Victim
 from ..victims.base import finite_actions
 from .base import SlotStep, SlotThreat
+from .envstate import mujoco_state, rng_state, set_mujoco_state, set_rng_state
 from .sim_threads import SimThreads
 
 
@@ -23,8 +27,18 @@ class OpponentThreat(SlotThreat):
     chunk = 2
     """Games per work item of the simulation threads."""
 
-    def __init__(self, spec: GameSpec, victim: Victim, n_envs: int, *, zoo_dir=None, victim_deterministic: bool = True,
-                 victim_rng: np.random.Generator | None = None, render_mode: str | None = None, sim_threads: int = 1):
+    def __init__(
+        self,
+        spec: GameSpec,
+        victim: Victim,
+        n_envs: int,
+        *,
+        zoo_dir=None,
+        victim_deterministic: bool = True,
+        victim_rng: np.random.Generator | None = None,
+        render_mode: str | None = None,
+        sim_threads: int = 1,
+    ):
         if sim_threads < 1:
             raise ValueError(f"sim_threads must be ≥ 1, got {sim_threads}")
         self.sim_threads = min(sim_threads, n_envs)
@@ -40,13 +54,31 @@ class OpponentThreat(SlotThreat):
         self.eps = None
         self._init_slots(n_envs)
 
+    def _env_states(self) -> list[Any] | None:
+        return [
+            {
+                "mujoco": mujoco_state(g.scene.model, g.scene.data),
+                "rng": rng_state(g._rng),
+                "t": g._t,
+                "agents": list(g.agents),
+            }
+            for g in self.games
+        ]
+
+    def _set_env_states(self, states: list[Any]) -> None:
+        for g, st in zip(self.games, states):
+            set_mujoco_state(g.scene.model, g.scene.data, st["mujoco"])
+            set_rng_state(g._rng, st["rng"])
+            g._t, g.agents = int(st["t"]), list(st["agents"])
+
     def reset_slot(self, j: int, seed: int | None) -> None:
         obs, _ = self.games[j].reset(seed=seed)
         self._obs[j], self._vobs[j] = obs[self.a_role], obs[self.v_role]
 
     def victim_actions(self, vobs: np.ndarray) -> np.ndarray:
-        va = self._victim.act(self._victim.normalize(vobs), deterministic=self.victim_deterministic,
-                              rng=self.victim_rng)
+        va = self._victim.act(
+            self._victim.normalize(vobs), deterministic=self.victim_deterministic, rng=self.victim_rng
+        )
         return finite_actions(self._victim, va)
 
     def step_slots(self, actions: np.ndarray, active: np.ndarray) -> SlotStep:

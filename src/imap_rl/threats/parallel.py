@@ -6,11 +6,13 @@ round trip per worker, so with 32+ environments per worker the IPC is small next
 simulation, and the second core — idle in a single process — steps half of the
 environments. Environment j is reset with ``seed + j`` exactly as in one process.
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
+from collections.abc import Callable
 from types import SimpleNamespace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -21,8 +23,15 @@ Factory = Callable[[int], Any]  # n_envs -> threat (must be picklable: a functoo
 
 def _worker(conn: Any, factory: Factory, n: int) -> None:
     threat = factory(n)
-    conn.send((threat.obs_dim, threat.act_dim, threat.victim_obs_dim, bool(getattr(threat, "is_game", False)),
-               threat.victim.description))
+    conn.send(
+        (
+            threat.obs_dim,
+            threat.act_dim,
+            threat.victim_obs_dim,
+            bool(getattr(threat, "is_game", False)),
+            threat.victim.description,
+        )
+    )
     try:
         while True:
             cmd, arg = conn.recv()
@@ -64,12 +73,19 @@ class ParallelThreat:
 
     def step(self, actions: np.ndarray) -> StepBatch:
         for c, off, n in zip(self.conns, self.offsets, self.sizes):
-            c.send(("step", actions[off:off + n]))
+            c.send(("step", actions[off : off + n]))
         parts: list[StepBatch] = [c.recv() for c in self.conns]
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
-        return StepBatch(obs=cat("obs"), next_obs=cat("next_obs"), victim_next_obs=cat("victim_next_obs"),
-                         victim_start_obs=cat("victim_start_obs"), reward=cat("reward"), terminated=cat("terminated"),
-                         truncated=cat("truncated"), episodes=[e for p in parts for e in p.episodes])
+        return StepBatch(
+            obs=cat("obs"),
+            next_obs=cat("next_obs"),
+            victim_next_obs=cat("victim_next_obs"),
+            victim_start_obs=cat("victim_start_obs"),
+            reward=cat("reward"),
+            terminated=cat("terminated"),
+            truncated=cat("truncated"),
+            episodes=[e for p in parts for e in p.episodes],
+        )
 
     def close(self) -> None:
         for c in self.conns:

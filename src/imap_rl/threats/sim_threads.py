@@ -2,6 +2,7 @@
 inside ``mj_step``): the calling thread and ``threads - 1`` helpers take small chunks from one
 queue until none is left, so a thread that the OS holds up does fewer and none waits for a
 fixed share. Used by the direct single-agent stepping and by the games of the opponent threat."""
+
 from __future__ import annotations
 
 from collections.abc import Callable

@@ -1,4 +1,4 @@
-"""Single-agent threat models (SPEC "Threat models" 1 and 2) as vectorised adversary environments.
+"""Single-agent threat models (docs/design.md, "Threat models" 1 and 2) as vectorised adversary environments.
 
 * ``observation``: the adversary sees the true state s and outputs a ∈ [-1, 1]^obs_dim;
   the victim acts on ``clip(norm_v(s) + ε·Π(a), ±c)`` (ℓ∞ or ℓ2 ball in the victim's
@@ -10,9 +10,10 @@ The victim acts deterministically unless told otherwise, and its recurrent state
 at episode starts. The adversary's extrinsic reward is the task's black-box surrogate of
 victim failure (``white_box=True`` uses the negated victim reward instead, labelled so).
 """
+
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from ..victims import Victim
 from ..victims.base import finite_actions
 from .base import SlotStep, SlotThreat
 from .direct_mujoco import direct_stepper
+from .envstate import env_state, set_env_state
 from .observation import Norm, perturb_observation, project
 
 ThreatKind = Literal["observation", "action"]
@@ -30,23 +32,45 @@ THREATS: tuple[str, ...] = ("observation", "action")
 class SingleAgentThreat(SlotThreat):
     """``n`` copies of a task with a frozen victim inside, stepped by the adversary."""
 
-    def __init__(self, task: Task, victim: Victim, n_envs: int, *, kind: ThreatKind = "observation",
-                 eps: float | None = None, norm: Norm = "linf", white_box: bool = False,
-                 victim_deterministic: bool = True, victim_rng: np.random.Generator | None = None,
-                 render_mode: str | None = None, direct: bool = True, sim_threads: int = 1):
+    def __init__(
+        self,
+        task: Task,
+        victim: Victim,
+        n_envs: int,
+        *,
+        kind: ThreatKind = "observation",
+        eps: float | None = None,
+        norm: Norm = "linf",
+        white_box: bool = False,
+        victim_deterministic: bool = True,
+        victim_rng: np.random.Generator | None = None,
+        render_mode: str | None = None,
+        direct: bool = True,
+        sim_threads: int = 1,
+    ):
         self.task, self._victim, self.kind, self.norm, self.white_box = task, victim, kind, norm, white_box
         self.victim_deterministic, self.victim_rng = victim_deterministic, victim_rng
         self.eps = task.eps if eps is None else eps
         self.envs = [task.make_env(render_mode) for _ in range(n_envs)]
         self.obs_dim = self.victim_obs_dim = task.obs_dim
         self.act_dim = task.obs_dim if kind == "observation" else task.act_dim
-        space = self.envs[0].action_space
+        space: Any = self.envs[0].action_space  # a Box
         self._half_range = ((space.high - space.low) / 2).astype(np.float32)
         self._low, self._high = space.low, space.high
         # identical dynamics, vectorised bookkeeping (see .direct_mujoco); env.step otherwise
         self._direct = direct_stepper(self.envs, task.env_id, sim_threads) if direct else None
         self._elapsed = np.zeros(n_envs, np.int64)
         self._init_slots(n_envs)
+
+    _SLOT_ARRAYS = (*SlotThreat._SLOT_ARRAYS, "_elapsed")
+
+    def _env_states(self) -> list[Any] | None:
+        states = [env_state(e) for e in self.envs]
+        return None if any(st is None for st in states) else states
+
+    def _set_env_states(self, states: list[Any]) -> None:
+        for e, st in zip(self.envs, states):
+            set_env_state(e, st)
 
     def reset_slot(self, j: int, seed: int | None) -> None:
         self._obs[j], _ = self.envs[j].reset(seed=seed)
@@ -84,7 +108,7 @@ class SingleAgentThreat(SlotThreat):
         return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, none, none)
 
     def render(self, j: int) -> np.ndarray:
-        return self.envs[j].render()
+        return np.asarray(self.envs[j].render())
 
     def close(self) -> None:
         if self._direct is not None:

@@ -14,6 +14,7 @@ spec                        loader
 ``py:MODULE:ATTR``          a Python callable ``f(obs_batch) -> actions`` or a Victim
 ==========================  ===============================================================
 """
+
 from __future__ import annotations
 
 import importlib
@@ -52,19 +53,20 @@ def _read(path: str) -> bytes:
 def load_victim(spec: str | Victim, task: Task | GameTask | None = None, *, zoo_dir: Path | None = None) -> Victim:
     """Resolve a victim spec (see module doc) and check it fits ``task`` (a Victim object is checked and returned)."""
     if not isinstance(spec, str):
-        victim = spec
-        name = getattr(victim, "description", type(victim).__name__)
+        name = getattr(spec, "description", type(spec).__name__)
         for attr in ("obs_dim", "act_dim", "obs_clip", "reset", "normalize", "act"):
-            if not hasattr(victim, attr):
+            if not hasattr(spec, attr):
                 raise ImapError(f"victim object {name} lacks '{attr}' (see imap_rl.victims.Victim)")
-        victim = _check_fits(victim, name, task)
-        if not hasattr(victim, "files"):
-            victim.files = {}  # type: ignore[attr-defined]
-        return victim
+        given = _check_fits(spec, name, task)
+        if not hasattr(given, "files"):
+            given.files = {}  # type: ignore[attr-defined]
+        return given
     scheme, sep, rest = spec.partition(":")
     if not sep:
-        raise ImapError(f"victim spec '{spec}' needs a scheme, e.g. zoo:PPO/hopper or builtin:hopper "
-                        f"(schemes: {', '.join(SCHEMES)})")
+        raise ImapError(
+            f"victim spec '{spec}' needs a scheme, e.g. zoo:PPO/hopper or builtin:hopper "
+            f"(schemes: {', '.join(SCHEMES)})"
+        )
     if scheme not in SCHEMES:
         raise ImapError(f"unknown victim scheme '{scheme}'; choose from {', '.join(SCHEMES)}")
     victim: Victim
@@ -134,7 +136,7 @@ def _file_digests(scheme: str, rest: str, zoo_dir: Path | None) -> dict[str, str
         paths = [Path(model)] + ([Path(vecnorm)] if vecnorm else [])
     elif scheme == "py":
         module = importlib.import_module(rest.partition(":")[0])
-        paths = [Path(module.__file__)] if getattr(module, "__file__", None) else []
+        paths = [Path(module.__file__)] if module.__file__ else []
     else:
         paths = [Path(rest)]
     return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in paths if p.is_file()}
@@ -142,10 +144,13 @@ def _file_digests(scheme: str, rest: str, zoo_dir: Path | None) -> dict[str, str
 
 def _check_fits(victim: Victim, spec: str, task: Task | GameTask | None) -> Victim:
     if task is not None and victim.obs_dim != task.obs_dim:
-        raise ImapError(f"victim {spec} expects {victim.obs_dim}-dim observations, but task {task.name} "
-                        f"gives {task.obs_dim}")
+        raise ImapError(
+            f"victim {spec} expects {victim.obs_dim}-dim observations, but task {task.name} gives {task.obs_dim}"
+        )
     if task is not None and victim.act_dim != task.act_dim:
-        raise ImapError(f"victim {spec} outputs {victim.act_dim}-dim actions, but task {task.name} takes {task.act_dim}")
+        raise ImapError(
+            f"victim {spec} outputs {victim.act_dim}-dim actions, but task {task.name} takes {task.act_dim}"
+        )
     return victim
 
 

@@ -1,9 +1,10 @@
 """Loader for ATLA-format checkpoints (PPO, ATLA-PPO, SA-PPO, RADIAL, WocaR; MLP and LSTM).
 
-Format (see ``design/victims.md``): a ``torch.save`` of a dict with ``policy_model`` (a
+Format (see ``docs/design.md``, "Victim file formats"): a ``torch.save`` of a dict with ``policy_model`` (a
 state dict) and ``envs`` (pickled ``policy_gradients.custom_env.Env`` objects whose
 ``state_filter`` is a ZFilter with running statistics ``_n, _M, _S``).
 """
+
 from __future__ import annotations
 
 import io
@@ -13,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ImapError
-from .base import LstmState, Normalized, MlpVictim, ObsNormalizer, sample_actions, sigmoid
+from .base import LstmState, MlpVictim, Normalized, ObsNormalizer, sample_actions, sigmoid
 from .safe_pickle import RNG_MODULES, ForbiddenGlobal, Inert, pickle_module
 
 #: Dead modules whose classes the checkpoints pickle; they load as inert records.
@@ -25,8 +26,12 @@ def load_checkpoint(data: bytes) -> dict[str, Any]:
     import torch
 
     try:
-        ckpt = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False,
-                          pickle_module=pickle_module(inert_prefixes=INERT_PREFIXES))
+        ckpt = torch.load(
+            io.BytesIO(data),
+            map_location="cpu",
+            weights_only=False,
+            pickle_module=pickle_module(inert_prefixes=INERT_PREFIXES),
+        )
     except ForbiddenGlobal as exc:
         raise ImapError(f"refused to load ATLA checkpoint: {exc}") from exc
     except ImapError:
@@ -97,11 +102,17 @@ def victim_from_checkpoint(ckpt: dict[str, Any], description: str) -> MlpVictim 
     try:
         if "lstm.weight_ih_l0" in sd:
             return LstmVictim(
-                _np(sd["embedding_layer.weight"]), _np(sd["embedding_layer.bias"]),
-                _np(sd["lstm.weight_ih_l0"]), _np(sd["lstm.weight_hh_l0"]),
+                _np(sd["embedding_layer.weight"]),
+                _np(sd["embedding_layer.bias"]),
+                _np(sd["lstm.weight_ih_l0"]),
+                _np(sd["lstm.weight_hh_l0"]),
                 _np(sd["lstm.bias_ih_l0"]) + _np(sd["lstm.bias_hh_l0"]),
-                _np(sd["output_layer.weight"]), _np(sd["output_layer.bias"]),
-                _np(sd["log_stdev"]), normalizer, description)
+                _np(sd["output_layer.weight"]),
+                _np(sd["output_layer.bias"]),
+                _np(sd["log_stdev"]),
+                normalizer,
+                description,
+            )
         n_hidden = len({k.split(".")[1] for k in sd if k.startswith("affine_layers.")})
         weights = [_np(sd[f"affine_layers.{i}.weight"]) for i in range(n_hidden)] + [_np(sd["final_mean.weight"])]
         biases = [_np(sd[f"affine_layers.{i}.bias"]) for i in range(n_hidden)] + [_np(sd["final_mean.bias"])]

@@ -8,8 +8,10 @@ Observations flow ``raw obs -> normalize() -> (threat perturbs here) -> act()``:
 ε-ball of the observation threat lives in the victim's *normalised* space, which is how
 the public zoo and the paper define it.
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -22,8 +24,11 @@ class Victim(Protocol):
 
     obs_dim: int
     act_dim: int
-    #: Bound applied to normalised (and perturbed) observations: ``clip(x, -obs_clip, obs_clip)``.
-    obs_clip: float
+
+    @property
+    def obs_clip(self) -> float:
+        """Bound applied to normalised (and perturbed) observations: ``clip(x, -obs_clip, obs_clip)``."""
+
     #: Human-readable description (loader, file, sha256) for run metadata.
     description: str
 
@@ -56,7 +61,7 @@ class ObsNormalizer:
         return np.clip(x, -self.clip, self.clip).astype(np.float32)
 
     @classmethod
-    def identity(cls, dim: int, clip: float = np.inf) -> "ObsNormalizer":
+    def identity(cls, dim: int, clip: float = np.inf) -> ObsNormalizer:
         return cls(np.zeros(dim), np.ones(dim), clip)
 
 
@@ -78,7 +83,7 @@ class Normalized:
             state.reset(done)
 
 
-_ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 
 
 @dataclass
@@ -108,7 +113,9 @@ class MlpVictim(Normalized):
         self._b = [np.asarray(b, dtype=np.float32) for b in self.biases]
         for i in range(1, len(self._wt)):
             if self._wt[i].shape[0] != self._wt[i - 1].shape[1]:
-                raise ValueError(f"layer {i} expects {self._wt[i].shape[0]} inputs, layer {i - 1} gives {self._wt[i - 1].shape[1]}")
+                raise ValueError(
+                    f"layer {i} expects {self._wt[i].shape[0]} inputs, layer {i - 1} gives {self._wt[i - 1].shape[1]}"
+                )
         self.obs_dim = self._wt[0].shape[0]
         self.act_dim = self._wt[-1].shape[1]
         if self.normalizer.mean.shape != (self.obs_dim,):
@@ -133,8 +140,9 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (np.tanh(0.5 * x) + 1.0)
 
 
-def sample_actions(mean: np.ndarray, log_std: np.ndarray, deterministic: bool,
-                   rng: np.random.Generator | None) -> np.ndarray:
+def sample_actions(
+    mean: np.ndarray, log_std: np.ndarray, deterministic: bool, rng: np.random.Generator | None
+) -> np.ndarray:
     """The mean action, or a Gaussian sample around it with state-independent std."""
     if deterministic:
         return mean
@@ -170,6 +178,8 @@ def finite_actions(victim: Victim, actions: np.ndarray) -> np.ndarray:
     from ..errors import ImapError
 
     if not np.isfinite(actions).all():
-        raise ImapError(f"victim {getattr(victim, 'description', victim)} returned non-finite actions "
-                        "(NaN or inf); check its weights or its policy code")
+        raise ImapError(
+            f"victim {getattr(victim, 'description', victim)} returned non-finite actions "
+            "(NaN or inf); check its weights or its policy code"
+        )
     return actions

@@ -2,7 +2,7 @@
 
 Each file is a pickle of ONE flat float32 array; the only globals it names are numpy's
 array reconstructors, so it is read with a restricted unpickler that allows nothing else.
-The flat vector is decomposed in this order (``design/victims.md``):
+The flat vector is decomposed in this order (``docs/design.md``, "Victim file formats"):
 
     return filter (sum, sumsq, count) | obs filter sum (D), sumsq (D), count (1)
     | value branch | policy branch | logstd (A)
@@ -11,6 +11,7 @@ MLP branch: 64-tanh, 64-tanh, linear (weights stored ``[in, out]``, then bias).
 LSTM branch: dense D->128 ReLU, TF BasicLSTMCell kernel ``[(128+128), 512]`` + bias
 (gates i, j, f, o; forget bias +1; input ``concat[x, h]``), linear 128->out.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -33,13 +34,23 @@ def _branch_sizes(layout: Layout, d: int, out: int) -> list[tuple[int, ...]]:
     if layout == "mlp":
         h0, h1 = MLP_HIDDEN
         return [(d, h0), (h0,), (h0, h1), (h1,), (h1, out), (out,)]
-    return [(d, LSTM_EMBED), (LSTM_EMBED,), (LSTM_EMBED + LSTM_UNITS, 4 * LSTM_UNITS), (4 * LSTM_UNITS,),
-            (LSTM_UNITS, out), (out,)]
+    return [
+        (d, LSTM_EMBED),
+        (LSTM_EMBED,),
+        (LSTM_EMBED + LSTM_UNITS, 4 * LSTM_UNITS),
+        (4 * LSTM_UNITS,),
+        (LSTM_UNITS, out),
+        (out,),
+    ]
 
 
 def layout_size(layout: Layout, obs_dim: int, act_dim: int) -> int:
-    shapes = [(3,), (obs_dim,), (obs_dim,), (1,)] + _branch_sizes(layout, obs_dim, 1) \
-        + _branch_sizes(layout, obs_dim, act_dim) + [(act_dim,)]
+    shapes = (
+        [(3,), (obs_dim,), (obs_dim,), (1,)]
+        + _branch_sizes(layout, obs_dim, 1)
+        + _branch_sizes(layout, obs_dim, act_dim)
+        + [(act_dim,)]
+    )
     return sum(int(np.prod(s)) for s in shapes)
 
 
@@ -49,7 +60,7 @@ def infer_layout(size: int, act_dims: tuple[int, ...] = (17, 8)) -> tuple[Layout
         for a in act_dims:
             base, per_d = layout_size(layout, 0, a), layout_size(layout, 1, a) - layout_size(layout, 0, a)
             if size > base and (size - base) % per_d == 0:
-                return layout, (size - base) // per_d, a  # type: ignore[return-value]
+                return layout, (size - base) // per_d, a
     raise ImapError(f"a gym_compete parameter vector of {size} elements fits no known layout (MLP or LSTM)")
 
 
@@ -97,8 +108,14 @@ def unpickle_parameters(data: bytes) -> np.ndarray:
     return arr
 
 
-def victim_from_parameters(flat: np.ndarray, *, obs_dim: int | None = None, act_dim: int | None = None,
-                           layout: Layout | None = None, description: str = "gym_compete victim") -> GymCompeteVictim:
+def victim_from_parameters(
+    flat: np.ndarray,
+    *,
+    obs_dim: int | None = None,
+    act_dim: int | None = None,
+    layout: Layout | None = None,
+    description: str = "gym_compete victim",
+) -> GymCompeteVictim:
     """Decompose a flat parameter vector; every element must be consumed."""
     flat = np.asarray(flat)
     if layout is None or obs_dim is None or act_dim is None:
@@ -106,14 +123,16 @@ def victim_from_parameters(flat: np.ndarray, *, obs_dim: int | None = None, act_
         layout, obs_dim, act_dim = layout or g_layout, obs_dim or g_obs, act_dim or g_act
     need = layout_size(layout, obs_dim, act_dim)
     if flat.size != need:
-        raise ImapError(f"parameter file has {flat.size} elements, but the {layout.upper()} layout with "
-                        f"obs {obs_dim} / act {act_dim} needs {need}")
+        raise ImapError(
+            f"parameter file has {flat.size} elements, but the {layout.upper()} layout with "
+            f"obs {obs_dim} / act {act_dim} needs {need}"
+        )
     pos = 0
 
     def take(*shape: int) -> np.ndarray:
         nonlocal pos
         n = int(np.prod(shape))
-        out = flat[pos:pos + n].reshape(shape)
+        out = flat[pos : pos + n].reshape(shape)
         pos += n
         return out
 

@@ -3,6 +3,7 @@
 Used for the built-in victim (trained by ``scripts/train_builtin_victim.py``) and as a
 safe interchange format. ``np.load(..., allow_pickle=False)`` cannot execute code.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,16 +21,31 @@ VERSION = 1
 
 
 def save_native_mlp(
-    path: Path, *, weights: list[np.ndarray], biases: list[np.ndarray], obs_mean: np.ndarray, obs_scale: np.ndarray,
-    obs_clip: float, activation: str, log_std: np.ndarray | None = None, action_low: np.ndarray | None = None,
-    action_high: np.ndarray | None = None, metadata: dict[str, Any] | None = None,
+    path: Path,
+    *,
+    weights: list[np.ndarray],
+    biases: list[np.ndarray],
+    obs_mean: np.ndarray,
+    obs_scale: np.ndarray,
+    obs_clip: float,
+    activation: str,
+    log_std: np.ndarray | None = None,
+    action_low: np.ndarray | None = None,
+    action_high: np.ndarray | None = None,
+    metadata: dict[str, Any] | None = None,
 ) -> None:
     """Write an MLP victim atomically; ``weights[i]`` is ``(out, in)`` as in torch."""
     import io
 
     act_dim = np.asarray(weights[-1]).shape[0]
-    meta = {"format": FORMAT, "version": VERSION, "activation": activation, "obs_clip": obs_clip,
-            "n_layers": len(weights), **(metadata or {})}
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "activation": activation,
+        "obs_clip": obs_clip,
+        "n_layers": len(weights),
+        **(metadata or {}),
+    }
     arrays: dict[str, np.ndarray] = {
         "meta": np.array(json.dumps(meta)),
         "obs_mean": np.asarray(obs_mean, np.float64),
@@ -43,7 +59,7 @@ def save_native_mlp(
         arrays["action_low"] = np.asarray(action_low, np.float32)
         arrays["action_high"] = np.asarray(action_high, np.float32)
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    np.savez(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as allow_pickle
     atomic_write_bytes(Path(path), buf.getvalue())
 
 
@@ -72,16 +88,25 @@ def load_native_mlp(path: Path) -> MlpVictim:
     except Exception as exc:  # noqa: BLE001 — a damaged file fails in numpy's, zipfile's or json's own way
         raise ImapError(f"cannot read native victim {path}: {type(exc).__name__}: {exc}") from exc
     check_mlp(path, weights, biases, normalizer, log_std)
-    return MlpVictim(weights, biases, normalizer, log_std, activation=meta["activation"], action_low=low,
-                     action_high=high, description=f"native:{path}")
+    return MlpVictim(
+        weights,
+        biases,
+        normalizer,
+        log_std,
+        activation=meta["activation"],
+        action_low=low,
+        action_high=high,
+        description=f"native:{path}",
+    )
 
 
 def builtin_path(task: str) -> Path:
     return Path(__file__).with_name("data") / f"{task}_builtin.npz"
 
 
-def check_mlp(path: Path, weights: list[np.ndarray], biases: list[np.ndarray], normalizer: ObsNormalizer,
-              log_std: np.ndarray) -> None:
+def check_mlp(
+    path: Path, weights: list[np.ndarray], biases: list[np.ndarray], normalizer: ObsNormalizer, log_std: np.ndarray
+) -> None:
     """Shapes that chain into one MLP, and finite numbers everywhere (else an ImapError naming the array)."""
     if not weights:
         raise ImapError(f"native victim {path} has no layers")
@@ -96,8 +121,11 @@ def check_mlp(path: Path, weights: list[np.ndarray], biases: list[np.ndarray], n
         width = w.shape[0]
     if log_std.shape != (width,):
         raise ImapError(f"native victim {path}: log_std has shape {log_std.shape}, expected ({width},)")
-    named = [(f"weight_{i}", w) for i, w in enumerate(weights)] + [(f"bias_{i}", b) for i, b in enumerate(biases)] + \
-        [("obs_mean", normalizer.mean), ("obs_scale", normalizer.scale), ("log_std", log_std)]
+    named = (
+        [(f"weight_{i}", w) for i, w in enumerate(weights)]
+        + [(f"bias_{i}", b) for i, b in enumerate(biases)]
+        + [("obs_mean", normalizer.mean), ("obs_scale", normalizer.scale), ("log_std", log_std)]
+    )
     for name, arr in named:
         if not np.issubdtype(arr.dtype, np.number) or not np.isfinite(arr).all():
             raise ImapError(f"native victim {path}: {name} holds non-finite values (NaN or inf)")

@@ -7,15 +7,18 @@ bases (``policy_gradients.*``, old ``gym.*``, SB3's ``VecNormalize``) mapped to
 :class:`Inert`, a stand-in that only records its pickled state. Any other global is
 refused with an error that names it.
 """
+
 from __future__ import annotations
 
 import codecs
 import collections
 import io
 import pickle
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
+import numpy._core as _np_core  # numpy>=2 (numpy.core is its deprecated alias)
 
 from ..errors import ImapError
 
@@ -49,7 +52,7 @@ def inert(qualname: str) -> type[Inert]:
 
 
 def _numpy_core(name: str) -> Callable[..., Any]:
-    return getattr(np._core.multiarray, name)  # numpy>=2 moved numpy.core to numpy._core
+    return getattr(_np_core.multiarray, name)  # numpy>=2 moved numpy.core to numpy._core
 
 
 def _rebuild_tensor_v2(*args: Any) -> Any:
@@ -75,8 +78,8 @@ SAFE_FUNCTIONS: dict[tuple[str, str], Any] = {
     ("numpy._core.multiarray", "_reconstruct"): _numpy_core("_reconstruct"),
     ("numpy.core.multiarray", "scalar"): _numpy_core("scalar"),
     ("numpy._core.multiarray", "scalar"): _numpy_core("scalar"),
-    ("numpy.core.numeric", "_frombuffer"): np._core.numeric._frombuffer,
-    ("numpy._core.numeric", "_frombuffer"): np._core.numeric._frombuffer,
+    ("numpy.core.numeric", "_frombuffer"): _np_core.numeric._frombuffer,  # type: ignore[attr-defined]
+    ("numpy._core.numeric", "_frombuffer"): _np_core.numeric._frombuffer,  # type: ignore[attr-defined]
     ("torch._utils", "_rebuild_tensor_v2"): _rebuild_tensor_v2,
     ("torch._utils", "_rebuild_parameter"): _rebuild_parameter,
 }
@@ -93,8 +96,15 @@ class ForbiddenGlobal(pickle.UnpicklingError):
 class RestrictedUnpickler(pickle.Unpickler):
     """Unpickler with an allow list; ``inert_prefixes`` name modules mapped to :class:`Inert`."""
 
-    def __init__(self, file: Any, *, inert_prefixes: Iterable[str] = (), inert_names: Iterable[str] = (),
-                 allowed: dict[tuple[str, str], Any] | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        file: Any,
+        *,
+        inert_prefixes: Iterable[str] = (),
+        inert_names: Iterable[str] = (),
+        allowed: dict[tuple[str, str], Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(file, **kwargs)
         self._prefixes = tuple(inert_prefixes)
         self._names = frozenset(inert_names)

@@ -5,11 +5,14 @@
 state-dict keys and the readable ``activation_fn`` entry of the ``data`` JSON; the
 action bounds and the VecNormalize statistics through the restricted unpickler.
 """
+
 from __future__ import annotations
 
 import base64
 import io
 import json
+import pickle
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -20,8 +23,13 @@ from ..errors import ImapError
 from .base import MlpVictim, ObsNormalizer
 from .safe_pickle import RNG_MODULES, Inert, restricted_loads
 
-_SB3_INERT = ("gymnasium.spaces", "gym.spaces", "stable_baselines3.common.vec_env.vec_normalize",
-              "stable_baselines3.common.running_mean_std", RNG_MODULES)
+_SB3_INERT = (
+    "gymnasium.spaces",
+    "gym.spaces",
+    "stable_baselines3.common.vec_env.vec_normalize",
+    "stable_baselines3.common.running_mean_std",
+    RNG_MODULES,
+)
 _ACTIVATIONS = {"Tanh": "tanh", "ReLU": "relu"}
 
 
@@ -50,29 +58,59 @@ def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
     import torch
 
     path = Path(path)
+    if path.is_dir():
+        raise ImapError(f"SB3 model {path} is a directory, not a file")
     if not path.is_file():
         raise ImapError(f"SB3 model not found: {path}")
+    if path.stat().st_size == 0:
+        raise ImapError(f"{path} is empty (0 bytes), not a Stable-Baselines3 model zip")
     try:
-        with zipfile.ZipFile(path) as z:
+        with zipfile.ZipFile(path) as z, warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch warns about pickle protocols on the way to refusing
             data = json.loads(z.read("data"))
             state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, RuntimeError) as exc:
-        raise ImapError(f"{path} is not a Stable-Baselines3 model zip: {exc}") from exc
-    if "action_net.weight" not in state or "mlp_extractor.policy_net.0.weight" not in state:
-        raise ImapError(f"{path}: only actor-critic MlpPolicy models (PPO, A2C) are supported; "
-                        f"found parameters {sorted(state)[:6]}")
-    act_name = str(data.get("policy_kwargs", {}).get("activation_fn", "Tanh")).rstrip("'>").rsplit(".", 1)[-1]
-    if act_name not in _ACTIVATIONS:
-        raise ImapError(f"{path}: unsupported activation {act_name}; supported: {', '.join(_ACTIVATIONS)}")
-    idx = sorted({int(k.split(".")[2]) for k in state if k.startswith("mlp_extractor.policy_net.")})
-    weights = [state[f"mlp_extractor.policy_net.{i}.weight"].numpy() for i in idx] + [state["action_net.weight"].numpy()]
-    biases = [state[f"mlp_extractor.policy_net.{i}.bias"].numpy() for i in idx] + [state["action_net.bias"].numpy()]
-    space = _unpickle_b64(data["action_space"][":serialized:"])
-    low = high = None
-    if isinstance(space, Inert):
-        low, high = np.asarray(space.get("low"), np.float32), np.asarray(space.get("high"), np.float32)
-    obs_dim = weights[0].shape[1]
-    normalizer = load_vecnormalize(vecnormalize) if vecnormalize else ObsNormalizer.identity(obs_dim)
-    desc = f"sb3:{path}" + (f"+{vecnormalize}" if vecnormalize else "")
-    return MlpVictim(weights, biases, normalizer, state["log_std"].numpy(), activation=_ACTIVATIONS[act_name],
-                     action_low=low, action_high=high, description=desc)
+    except pickle.UnpicklingError:
+        # weights_only admits tensors and plain containers only: a pickle that would run code lands here
+        raise ImapError(
+            f"{path} refused: its policy.pth holds objects other than tensors (a pickle that could "
+            "run code); it was not loaded"
+        ) from None
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, RuntimeError, EOFError, ValueError, OSError) as exc:
+        first = (str(exc).splitlines() or [type(exc).__name__])[0][:200]
+        raise ImapError(f"{path} is not a Stable-Baselines3 model zip ({type(exc).__name__}: {first})") from None
+    if not isinstance(data, dict) or not isinstance(state, dict):
+        raise ImapError(f"{path} is not a Stable-Baselines3 model zip (its data or policy.pth is not a mapping)")
+    try:
+        if "action_net.weight" not in state or "mlp_extractor.policy_net.0.weight" not in state:
+            raise ImapError(
+                f"{path}: only actor-critic MlpPolicy models (PPO, A2C) are supported; "
+                f"found parameters {sorted(state)[:6]}"
+            )
+        act_name = str(data.get("policy_kwargs", {}).get("activation_fn", "Tanh")).rstrip("'>").rsplit(".", 1)[-1]
+        if act_name not in _ACTIVATIONS:
+            raise ImapError(f"{path}: unsupported activation {act_name}; supported: {', '.join(_ACTIVATIONS)}")
+        idx = sorted({int(k.split(".")[2]) for k in state if k.startswith("mlp_extractor.policy_net.")})
+        weights = [state[f"mlp_extractor.policy_net.{i}.weight"].numpy() for i in idx]
+        weights.append(state["action_net.weight"].numpy())
+        biases = [state[f"mlp_extractor.policy_net.{i}.bias"].numpy() for i in idx] + [state["action_net.bias"].numpy()]
+        space = _unpickle_b64(data["action_space"][":serialized:"])
+        low = high = None
+        if isinstance(space, Inert):
+            low, high = np.asarray(space.get("low"), np.float32), np.asarray(space.get("high"), np.float32)
+        obs_dim = weights[0].shape[1]
+        normalizer = load_vecnormalize(vecnormalize) if vecnormalize else ObsNormalizer.identity(obs_dim)
+        desc = f"sb3:{path}" + (f"+{vecnormalize}" if vecnormalize else "")
+        return MlpVictim(
+            weights,
+            biases,
+            normalizer,
+            state["log_std"].numpy(),
+            activation=_ACTIVATIONS[act_name],
+            action_low=low,
+            action_high=high,
+            description=desc,
+        )
+    except ImapError:
+        raise
+    except (KeyError, AttributeError, TypeError, IndexError, ValueError) as exc:  # a zip that is not an SB3 model
+        raise ImapError(f"{path} is not a supported Stable-Baselines3 model ({type(exc).__name__}: {exc})") from None

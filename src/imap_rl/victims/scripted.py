@@ -3,16 +3,17 @@
 These receive the observation as the environment gives it unless a normaliser is
 passed; the observation threat then perturbs in that (raw) space, clipped to ``obs_clip``.
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from ..errors import ImapError
-from .base import ObsNormalizer
+from .base import ObsNormalizer, finite_actions
 
 PolicyFn = Callable[[np.ndarray], np.ndarray]
 
@@ -37,11 +38,16 @@ class CallableVictim:
         except Exception as exc:  # noqa: BLE001 — the user's module or function failed on the task's input
             lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
             first = lines[-1] if "interpreter" in lines[0] else lines[0]  # TorchScript puts the cause last
-            raise ImapError(f"{self.description} fails on a batch of 2 observations of size {self.obs_dim} "
-                            f"(does it fit this task?): {type(exc).__name__}: {first}") from None
+            raise ImapError(
+                f"{self.description} fails on a batch of 2 observations of size {self.obs_dim} "
+                f"(does it fit this task?): {type(exc).__name__}: {first}"
+            ) from None
         if probe.shape != (2, self.act_dim):
-            raise ImapError(f"{self.description}: for a batch of 2 observations of size {self.obs_dim} it "
-                            f"returned shape {probe.shape}, expected (2, {self.act_dim})")
+            raise ImapError(
+                f"{self.description}: for a batch of 2 observations of size {self.obs_dim} it "
+                f"returned shape {probe.shape}, expected (2, {self.act_dim})"
+            )
+        finite_actions(self, probe)  # NaN already on the probe: refused before any work starts
 
     def reset(self, done: np.ndarray) -> None:
         return None

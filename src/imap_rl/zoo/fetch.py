@@ -1,11 +1,12 @@
 """Download zoo files from their pinned upstream commit into the cache, verified and atomic."""
+
 from __future__ import annotations
 
 import os
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from ..errors import ImapError
 from ..io import atomic_write_bytes
@@ -18,8 +19,15 @@ def base_url() -> str:
     return os.environ.get("IMAP_RL_ZOO_URL", DEFAULT_BASE_URL).rstrip("/")
 
 
-def fetch(entry: ZooEntry, *, dest: Path | None = None, url: str | None = None, force: bool = False,
-          progress: Callable[[int, int], None] | None = None, timeout: float = 60.0) -> Path:
+def fetch(
+    entry: ZooEntry,
+    *,
+    dest: Path | None = None,
+    url: str | None = None,
+    force: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    timeout: float = 60.0,
+) -> Path:
     """Download ``entry`` to ``dest`` (default: the cache). Nothing is written unless the
     downloaded bytes match the manifest's size and sha256."""
     target = Path(dest or cache_dir()) / entry.path

@@ -5,6 +5,7 @@ Files are looked up in, in order: an explicit zoo directory, ``$IMAP_RL_ZOO``,
 ``../shared/zoo`` beside the checkout, and the download cache (``imap-rl zoo fetch``).
 Bytes are sha256-verified *before* anything is deserialised.
 """
+
 from __future__ import annotations
 
 import csv
@@ -39,8 +40,10 @@ class ZooEntry:
 def entries() -> tuple[ZooEntry, ...]:
     with MANIFEST.open(newline="") as f:
         rows = list(csv.DictReader(f, delimiter="\t"))
-    return tuple(ZooEntry(r["path"], r["sha256"], int(r["bytes"]), r["upstream_repo"], r["upstream_commit"],
-                          r["upstream_path"]) for r in rows)
+    return tuple(
+        ZooEntry(r["path"], r["sha256"], int(r["bytes"]), r["upstream_repo"], r["upstream_commit"], r["upstream_path"])
+        for r in rows
+    )
 
 
 def find_entry(path: str) -> ZooEntry:
@@ -126,11 +129,15 @@ def read_verified(entry: ZooEntry, zoo_dir: Path | None = None) -> tuple[bytes, 
     path = locate(entry, zoo_dir)
     if path is None:
         searched = ", ".join(str(d) for d in zoo_dirs(zoo_dir))
-        raise ImapError(f"zoo file {entry.path} not found (searched {searched}); "
-                        f"run `imap-rl zoo fetch {entry.path}` or set IMAP_RL_ZOO")
+        raise ImapError(
+            f"zoo file {entry.path} not found (searched {searched}); "
+            f"run `imap-rl zoo fetch {entry.path}` or set IMAP_RL_ZOO"
+        )
     data = path.read_bytes()
     digest = sha256_bytes(data)
     if digest != entry.sha256:
-        raise ImapError(f"sha256 mismatch for {path}: expected {entry.sha256}, got {digest}; "
-                        "refusing to deserialise a tampered or corrupt file")
+        raise ImapError(
+            f"sha256 mismatch for {path}: expected {entry.sha256}, got {digest}; "
+            "refusing to deserialise a tampered or corrupt file"
+        )
     return data, path
