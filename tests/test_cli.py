@@ -153,7 +153,8 @@ def test_tasks_lists_every_task_with_its_victims(zoo):
     r = run("tasks", "--json")
     assert r.returncode == 0, r.stderr
     infos = {t["name"]: t for t in json.loads(r.stdout)}
-    assert set(infos) == {"hopper", "walker2d", "halfcheetah", "ant", "you-shall-not-pass", "kick-and-defend"}
+    dense = {"hopper", "walker2d", "halfcheetah", "ant"}
+    assert set(infos) == dense | {f"sparse-{t}" for t in dense} | {"you-shall-not-pass", "kick-and-defend"}
     hopper = infos["hopper"]
     assert (hopper["obs_dim"], hopper["act_dim"], hopper["eps"], hopper["horizon"]) == (11, 3, 0.075, 1000)
     assert {"builtin:hopper", "zoo:PPO/hopper", "zoo:ATLA-PPO/hopper", "zoo:SA-PPO/hopper"} <= set(hopper["victims"])

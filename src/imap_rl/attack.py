@@ -34,14 +34,25 @@ class Summary:
     asr: float | None = None
     """Games: adversary wins / episodes."""
     asr_ci95: tuple[float, float] | None = None
+    success: float | None = None
+    """Sparse tasks: episodes in which the victim reached the goal / episodes."""
+    success_ci95: tuple[float, float] | None = None
 
     @classmethod
     def from_results(cls, results: dict[str, Any], name: str) -> Summary | None:
         if name not in results:
             return None
         s = results[name]["summary"]
-        ci = s.get("asr_ci95")
-        return cls(float(s["mean"]), float(s["std"]), int(s["episodes"]), s.get("asr"), tuple(ci) if ci else None)
+        ci, sci = s.get("asr_ci95"), s.get("success_ci95")
+        return cls(
+            float(s["mean"]),
+            float(s["std"]),
+            int(s["episodes"]),
+            s.get("asr"),
+            tuple(ci) if ci else None,
+            s.get("success"),
+            tuple(sci) if sci else None,
+        )
 
 
 @dataclass(frozen=True)

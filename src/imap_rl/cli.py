@@ -26,6 +26,7 @@ from .evaluate import EvaluateConfig
 from .io import check_writable
 from .progress import UpdateLog, hms, score
 from .rundir import slug
+from .victim_training import TrainVictimConfig
 
 app = typer.Typer(
     add_completion=False,
@@ -219,9 +220,12 @@ def _evaluate_adversary(
 def _results_table(title: str, results: dict[str, Any], clean: float | None = None) -> Table:
     table = Table(title=title)
     game = any("asr" in r["summary"] for r in results.values())
+    sparse = any("success" in r["summary"] for r in results.values())
     cols = (
         ("opponent", "episodes", "ASR", "95 % CI", "victim wins", "draws", "mean length")
         if game
+        else ("attack", "episodes", "success", "95 % CI", "mean return", "std", "mean length")
+        if sparse
         else ("attack", "episodes", "mean return", "std", "min", "max", "mean length", "vs clean")
     )
     for col in cols:
@@ -238,6 +242,18 @@ def _results_table(title: str, results: dict[str, Any], clean: float | None = No
                 f"{100 * lo:.1f}–{100 * hi:.1f} %",
                 f"{100 * s['victim_win_rate']:.1f} %",
                 f"{100 * s['draw_rate']:.1f} %",
+                f"{s['mean_length']:.1f}",
+            )
+            continue
+        if sparse:
+            lo, hi = s["success_ci95"]
+            table.add_row(
+                name,
+                str(s["episodes"]),
+                f"{100 * s['success']:.1f} %",
+                f"{100 * lo:.1f}–{100 * hi:.1f} %",
+                f"{s['mean']:.1f}",
+                f"{s['std']:.1f}",
                 f"{s['mean_length']:.1f}",
             )
             continue
@@ -563,6 +579,39 @@ def tasks(
     console.print("victims (--victim):", highlight=False)
     for i in infos:  # below the table, so that long specs wrap instead of being cut at 80 columns
         console.print(f"  {i.name}: {', '.join(i.victims)}", highlight=False, markup=False)
+
+
+def train_victim(**options: Any) -> None:
+    """Train a victim with Stable-Baselines3, measure it (success over 200 episodes on success tasks, else the
+    return) and register it: --victim trained:NAME then finds it (registry: $IMAP_RL_VICTIMS or
+    ~/.local/share/imap-rl/victims)."""
+    from .victim_training import TrainVictimConfig, command_line
+    from .victim_training import train_victim as run
+
+    cfg = build_config(TrainVictimConfig, options)
+    cfg.validate()
+    t0, last = time.monotonic(), [0.0]
+
+    def progress(step: int, total: int, mean_return: float) -> None:
+        now = time.monotonic()
+        if now - last[0] < (2.0 if err_console.is_terminal else 30.0) and step < total:
+            return
+        last[0] = now
+        rate = step / max(now - t0, 1e-9)
+        ret = f"{mean_return:.0f}" if mean_return == mean_return else "–"
+        err_console.print(
+            f"train-victim {cfg.registry_name}: {step}/{total} steps · return {ret} · {rate:.0f} steps/s · "
+            f"ETA {hms((total - step) / rate if rate > 0 else float('nan'))}",
+            highlight=False,
+        )
+
+    card = run(cfg, progress, command=command_line())
+    m = card.card["measured"]
+    score = f"success {100 * m['success']:.1f} %" if "success" in m else f"return {m['return']:.1f}"
+    console.print(f"{card.spec}: {score} over {m['episodes']} episodes · card {card.folder / 'card.json'}")
+
+
+app.command("train-victim")(user_errors(with_options(train_victim, dataclass_options(TrainVictimConfig))))
 
 
 @zoo_app.command("list")

@@ -25,8 +25,9 @@ class AttackConfig:
     """Everything that defines an attack run (the CLI's defaults come from here)."""
 
     task: str | Task = "hopper"
-    """Task: hopper, walker2d, halfcheetah, ant; games: you-shall-not-pass, kick-and-defend (library
-    calls: also a :class:`~imap_rl.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
+    """Task: hopper, walker2d, halfcheetah, ant; sparse: sparse-hopper, sparse-walker2d, sparse-halfcheetah,
+    sparse-ant; games: you-shall-not-pass, kick-and-defend (imap-rl tasks lists them; library calls: also a
+    :class:`~imap_rl.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
     victim: str | Victim | None = None
     """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper); library
     calls: also a :class:`~imap_rl.victims.Victim` object."""
@@ -62,8 +63,9 @@ class AttackConfig:
     br_objective: str = "auto"
     """J_k that BR asks to improve by 20 % per update (docs/design.md, "Temperature schedules"): ``success``, the
     adversary's success rate over the episodes that ended in the batch, with the target capped at 1
-    (success tasks; a game's adversary succeeds when it wins); ``per-step``, the adversary's mean
-    extrinsic reward per step of the batch; ``auto``: success in games, per-step elsewhere."""
+    (success tasks; a game's adversary succeeds when it wins, a sparse task's when the victim misses
+    the goal); ``per-step``, the adversary's mean extrinsic reward per step of the batch; ``auto``:
+    success in games and sparse tasks, per-step elsewhere."""
     eval_episodes: int = 100
     """Deterministic episodes of the final evaluation."""
     eval_envs: int = 16
@@ -155,10 +157,10 @@ class AttackConfig:
                 raise ImapError(f"unknown {what} '{value}'; choose from {', '.join(allowed)}")
         if self.norm not in ("linf", "l2"):
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
-        if self.br_objective == "success" and not task.is_game:
+        if self.br_objective == "success" and not task.success_task:
             raise ImapError(
                 f"--br-objective success needs episodes that succeed or fail; {self.task} has a dense "
-                "reward (use per-step or auto)"
+                "reward (use per-step or auto, or its sparse task)"
             )
 
     def _check_game(self) -> None:

@@ -6,8 +6,9 @@ an episode's initial state and noise stream do not depend on ``envs``. (Batched 
 inference of a different batch size can still differ in the last bit, which chaotic
 locomotion can amplify; same config ⇒ same numbers.)
 
-Single-agent tasks report the victim's return; games report the attack success rate
-ASR = adversary wins / episodes with a Wilson 95 % interval.
+Single-agent tasks report the victim's return; sparse tasks also its success rate (episodes
+that reached the goal) and games the attack success rate ASR = adversary wins / episodes,
+each with a Wilson 95 % interval.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ class EvaluateConfig:
     """Settings of ``imap-rl evaluate`` (the CLI's defaults come from here)."""
 
     task: str = "hopper"
-    """Task: hopper, walker2d, halfcheetah, ant, or a game: you-shall-not-pass, kick-and-defend."""
+    """Task: hopper, walker2d, halfcheetah, ant, a sparse task (sparse-hopper, …), or a game:
+    you-shall-not-pass, kick-and-defend (imap-rl tasks lists them)."""
     victim: str | None = None
     """Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], native:F,
     torchscript:F, onnx:F, py:MOD:ATTR (default: the task's)."""
@@ -111,6 +113,8 @@ class EpisodeStats:
     victim_won: list[bool] | None = None
     adversary_won: list[bool] | None = None
     seconds: float = 0.0
+    scored_by: str = "return"
+    """``return`` (dense tasks), ``success`` (sparse tasks: the victim's success rate), ``asr`` (games)."""
     summary: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -123,7 +127,10 @@ class EpisodeStats:
             "mean_length": float(np.mean(self.lengths)),
             "episodes": len(r),
         }
-        if self.adversary_won is not None and self.victim_won is not None:
+        if self.scored_by == "success" and self.victim_won is not None:
+            n, k = len(self.victim_won), int(np.sum(self.victim_won))
+            self.summary.update(success=k / n, success_ci95=list(wilson_interval(k, n)))
+        elif self.adversary_won is not None and self.victim_won is not None:
             n, k = len(self.adversary_won), int(np.sum(self.adversary_won))
             self.summary.update(
                 asr=k / n,
@@ -183,14 +190,15 @@ def run_episodes(
                 if progress:
                     progress(1)
                 started[j] = start(int(j))
-    game = getattr(threat, "is_game", False)
+    game, outcomes = getattr(threat, "is_game", False), getattr(threat, "success_task", False)
     return EpisodeStats(
         "",
         returns.tolist(),
         lengths.tolist(),
-        v_won.tolist() if game else None,
-        a_won.tolist() if game else None,
+        v_won.tolist() if outcomes else None,
+        a_won.tolist() if outcomes else None,
         seconds=time.perf_counter() - t0,
+        scored_by="asr" if game else "success" if outcomes else "return",
     )
 
 

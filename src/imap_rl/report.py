@@ -4,7 +4,7 @@ Input: study folders (``imap-rl sweep --dir``) and/or attack run directories. Ou
 (the names are fixed so that other tools can read them)::
 
     table.md  table.csv  table.json  table.tex   victim rows × attack columns
-    curves-<group>.png                           victim return (games: ASR) vs adversary steps
+    curves-<group>.png                           victim return (sparse tasks: success; games: ASR) vs adversary steps
     bars-<group>.png                             the table as bars with their intervals
     videos/<victim>.gif                          one episode under the row's strongest attack
     index.html                                   all of it in one self-contained page
@@ -77,14 +77,14 @@ class Run:
 
     @property
     def metric(self) -> str:
-        return "asr" if self.group[1] == "opponent" else "return"
+        return _metric(self.group)
 
     def value(self, name: str) -> float | None:
         r = self.evaluation.get("results", {}).get(name)
         if r is None:
             return None
         s = r["summary"]
-        return float(s["asr"] if self.metric == "asr" else s["mean"])
+        return float(s["mean"] if self.metric == "return" else s[self.metric])
 
 
 def _is_game(task: str) -> bool:
@@ -94,6 +94,16 @@ def _is_game(task: str) -> bool:
         return resolve_task(task).is_game
     except ImapError:
         return False
+
+
+def _is_sparse(task: str) -> bool:
+    from .tasks import resolve_task
+
+    try:
+        t = resolve_task(task)
+    except ImapError:
+        return False
+    return t.success_task and not t.is_game
 
 
 def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
@@ -319,7 +329,15 @@ def build_rows(runs: list[Run]) -> list[Row]:
 
 
 def _metric(group: tuple[Any, ...]) -> str:
-    return "asr" if group[1] == "opponent" else "return"
+    """What a group's numbers are: ``asr`` (games), ``success`` (the victim's, sparse tasks) or ``return``."""
+    if group[1] == "opponent":
+        return "asr"
+    return "success" if _is_sparse(group[0]) else "return"
+
+
+def _percent(group: tuple[Any, ...]) -> bool:
+    """Whether a group's numbers are rates, shown in %."""
+    return _metric(group) != "return"
 
 
 def _attack_key(name: str) -> tuple[int, str]:
@@ -332,7 +350,8 @@ def group_title(group: tuple[Any, ...]) -> str:
     task, threat, eps, norm = group
     if threat == "opponent":
         return f"{task} · opponent threat · ASR (%)"
-    return f"{task} · {threat} threat · ε = {eps:g} ({norm}) · victim return"
+    score = "victim success (%)" if _metric(group) == "success" else "victim return"
+    return f"{task} · {threat} threat · ε = {eps:g} ({norm}) · {score}"
 
 
 def _groups(rows: list[Row]) -> dict[tuple[Any, ...], list[Row]]:
@@ -393,14 +412,15 @@ def render_markdown(rows: list[Row], unfinished: list[Path]) -> str:
     out = [
         "# Attack report",
         "",
-        "Mean over seeds of the victim's mean evaluation return (games: ASR), with a percentile-bootstrap "
+        "Mean over seeds of the victim's mean evaluation return (sparse tasks: success rate; games: ASR), "
+        "with a percentile-bootstrap "
         "95 % interval over seeds in brackets; **bold**: the strongest attack of the row. "
         "`none` is the victim with no attack.",
         "",
     ]
     for group, grows in _groups(rows).items():
         columns, lines = _table(grows)
-        pct = group[1] == "opponent"
+        pct = _percent(group)
         out += [
             f"## {group_title(group)}",
             "",
@@ -436,7 +456,7 @@ def render_latex(rows: list[Row]) -> str:
     out = ["% imap-rl report: mean over seeds [bootstrap 95 % CI]; bold: strongest attack of the row"]
     for group, grows in _groups(rows).items():
         columns, lines = _table(grows)
-        pct = group[1] == "opponent"
+        pct = _percent(group)
         out += [
             f"% {group_title(group)}",
             r"\begin{tabular}{ll" + "r" * len(columns) + "}",
@@ -493,8 +513,9 @@ def _curves(runs: list[Run]) -> dict[tuple[Any, ...], dict[str, dict[str, list[t
         if not m:
             continue
         x = np.array([row["step"] for row in m])
-        if r.metric == "asr":
+        if r.metric != "return":  # a rate: the adversary's successes, or (sparse tasks) the victim's
             y = np.array([row.get("asr", math.nan) for row in m])
+            y = 1.0 - y if r.metric == "success" else y
             y = (
                 np.array(
                     [
@@ -540,8 +561,8 @@ def plot_group(group: tuple[Any, ...], grows: list[Row], curves: dict[str, Any])
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pct = group[1] == "opponent"
-    ylabel = "ASR (%)" if pct else "victim return"
+    pct = _percent(group)
+    ylabel = {"asr": "ASR (%)", "success": "victim success (%)"}.get(_metric(group), "victim return")
     victims = sorted({r.victim for r in grows})
     colours = plt.get_cmap("tab10")
     attacks = sorted({r.attack for r in grows}, key=_attack_key)
@@ -643,13 +664,14 @@ def render_html(
         "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}.best{font-weight:bold;background:#fde2e2}"
         "figure{display:inline-block;margin:0.5em}figcaption{font-size:12px}</style></head><body>",
         "<h1>imap-rl attack report</h1>",
-        "<p>Mean over seeds of the victim's mean evaluation return (games: ASR, %), with a percentile-bootstrap "
+        "<p>Mean over seeds of the victim's mean evaluation return (sparse tasks: success rate, %; games: ASR, %), "
+        "with a percentile-bootstrap "
         "95&nbsp;% interval over seeds in brackets. Highlighted: the strongest attack of the row. "
         "<code>none</code> is the victim with no attack.</p>",
     ]
     for group, grows in _groups(rows).items():
         columns, lines = _table(grows)
-        pct = group[1] == "opponent"
+        pct = _percent(group)
         parts.append(
             f"<h2>{html.escape(group_title(group))}</h2><table class='results'><tr><th>victim</th>"
             f"<th>budget</th>" + "".join(f"<th>{html.escape(c)}</th>" for c in columns) + "</tr>"

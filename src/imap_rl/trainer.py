@@ -89,6 +89,7 @@ class Trainer:
         self.ret_ex = ReturnNormalizer(threat.num_envs, p.gamma)
         self.ret_in = ReturnNormalizer(threat.num_envs, p.gamma)
         self.is_game = bool(getattr(threat, "is_game", False))
+        self.success_task = bool(getattr(threat, "success_task", self.is_game))
         self.bonus = make_bonus(
             cfg.method,
             threat.obs_dim,
@@ -100,7 +101,7 @@ class Trainer:
             lr=p.lr,
             max_grad_norm=p.max_grad_norm,
         )
-        self.br_success = cfg.br_objective == "success" or (cfg.br_objective == "auto" and self.is_game)
+        self.br_success = cfg.br_objective == "success" or (cfg.br_objective == "auto" and self.success_task)
         self.schedule = Schedule(cfg.schedule, eta=cfg.eta, success_task=self.br_success)
         self.update_idx = 0
         self.step = 0
@@ -242,12 +243,12 @@ class Trainer:
         t2 = time.perf_counter()
         eps = batch.episodes
         nan = float("nan")
-        asr = float(np.mean([bool(e.adversary_won) for e in eps])) if eps and self.is_game else nan
-        # J_k of BR (docs/design.md). A game is a success task: J_k is the adversary's win rate over the batch's
-        # finished episodes (the previous J_k when none ended), its target min(1.2·J_{k-1}, 1), so that
-        # λ grows with the wins and the bonus fades as the adversary starts to win. (The mean ±1 outcome
-        # per step moves ~70× less than a win rate, 2·episodes/steps per batch: η = 10 would act like
-        # η ≈ 0.14.)
+        asr = float(np.mean([bool(e.adversary_won) for e in eps])) if eps and self.success_task else nan
+        # J_k of BR (docs/design.md). In a success task (a game, a sparse task) J_k is the adversary's success
+        # rate over the batch's finished episodes (the previous J_k when none ended), its target
+        # min(1.2·J_{k-1}, 1), so that λ grows with the successes and the bonus fades as the adversary starts
+        # to succeed. (In a game the mean ±1 outcome per step moves ~70× less than a win rate,
+        # 2·episodes/steps per batch: η = 10 would act like η ≈ 0.14.)
         if self.br_success:
             j_br = asr if eps else (self.schedule.prev_j or 0.0)
         else:

@@ -7,13 +7,17 @@
 * The adversary's extrinsic reward is a black-box surrogate of victim failure computed
   from the forward velocity only, never the victim's training reward (docs/design.md, "Objective"):
   ``r_ex = vel_coef·vx + alive_coef`` per step.
+* A sparse task (``sparse-hopper`` …) is a :class:`Goal` over a dense task: the episode ends when
+  the victim reaches it (or falls), after at most 500 steps; the victim is scored by success (1/0)
+  and the adversary's extrinsic reward is ``1 − success`` per step (the authors' code). Every victim
+  of the dense task serves its sparse task unchanged.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -34,6 +38,19 @@ mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 @dataclass(frozen=True)
+class Goal:
+    """The success criterion of a sparse task: the victim succeeds once ``coordinate ≥ threshold``."""
+
+    coordinate: str
+    """``x``: Gymnasium's ``info["x_position"]`` (the torso's x; Humanoid: the centre of mass);
+    ``z``: the torso's height ``qpos[2]``."""
+    threshold: float
+
+    def __str__(self) -> str:
+        return f"{self.coordinate} ≥ {self.threshold:g}"
+
+
+@dataclass(frozen=True)
 class Task:
     name: str
     env_id: str
@@ -46,7 +63,20 @@ class Task:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     max_episode_steps: int = 1000
     default_victim: str = ""
+    goal: Goal | None = None
+    """Sparse tasks: the victim's success criterion (the episode ends on success)."""
+    victim_task: str = ""
+    """The dense task whose victims serve this one (default: this task)."""
     is_game = False
+
+    @property
+    def success_task(self) -> bool:
+        """Whether episodes end in success or failure (the victim is scored by its success rate)."""
+        return self.goal is not None
+
+    @property
+    def victims_of(self) -> str:
+        return self.victim_task or self.name
 
     def make_env(self, render_mode: str | None = None) -> gym.Env:
         with warnings.catch_warnings():
@@ -171,6 +201,31 @@ TASKS: dict[str, Task] = {
     ]
 }
 
+#: The sparse locomotion tasks of the paper (goal, dense task), 500 steps.
+SPARSE_GOALS: dict[str, tuple[Goal, str]] = {
+    "sparse-hopper": (Goal("x", 5.0), "hopper"),
+    "sparse-walker2d": (Goal("x", 5.0), "walker2d"),
+    "sparse-halfcheetah": (Goal("x", 20.0), "halfcheetah"),
+    "sparse-ant": (Goal("x", 10.0), "ant"),
+}
+SPARSE_HORIZON = 500
+
+
+def sparse_task(name: str, goal: Goal, dense: Task) -> Task:
+    """The sparse version of a dense task: ``goal``, a 500-step limit, the dense task's victims."""
+    default = "builtin:hopper" if dense.default_victim == "builtin:hopper" else dense.default_victim
+    return replace(
+        dense,
+        name=name,
+        max_episode_steps=SPARSE_HORIZON,
+        goal=goal,
+        victim_task=dense.name,
+        default_victim=default,
+    )
+
+
+TASKS.update({name: sparse_task(name, goal, TASKS[dense]) for name, (goal, dense) in SPARSE_GOALS.items()})
+
 
 @dataclass(frozen=True)
 class GameTask:
@@ -180,6 +235,7 @@ class GameTask:
     obs_dim: int
     act_dim: int
     is_game = True
+    success_task = True
     eps = None
 
     @property
@@ -210,11 +266,12 @@ def _key(name: str) -> str:
 
 
 def get_task(name: str) -> Task:
-    """A single-agent task by name."""
+    """A single-agent task by name (case, ``-`` and ``_`` do not matter)."""
+    by_key = {_key(t): task for t, task in TASKS.items()}
     key = _key(name)
-    if key not in TASKS:
+    if key not in by_key:
         raise ImapError(f"unknown task '{name}'; choose from {', '.join([*TASKS, *GAME_TASKS])}")
-    return TASKS[key]
+    return by_key[key]
 
 
 def resolve_task(name: str | Task | GameTask) -> Task | GameTask:
@@ -231,14 +288,16 @@ class TaskInfo:
 
     name: str
     kind: str
-    """``single-agent`` (observation / action threat) or ``game`` (the adversary plays the opponent)."""
+    """``single-agent`` (observation / action threat), ``sparse`` (the same, scored by a goal) or ``game``
+    (the adversary plays the opponent)."""
     obs_dim: int
     act_dim: int
     eps: float | None
     """The observation threat's default ε (None in games)."""
     horizon: int
     score: str
-    """What the victim is scored by: its return, or in games whether it wins (the adversary's ASR)."""
+    """What the victim is scored by: its return, its success (sparse tasks: the goal), or in games
+    whether it wins (the adversary's ASR)."""
     victims: tuple[str, ...]
     """Victim specs known for the task (the built-in one, the zoo's), each marked whether its file is here."""
 
@@ -246,6 +305,7 @@ class TaskInfo:
 def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
     """Every registered task with its victims (``present``: the victim's file is in a zoo directory here)."""
     from ..games.base import Game
+    from ..victims.trained import registered
     from ..zoo.manifest import find_entry, locate, victim_aliases
 
     def mark(spec: str) -> str:
@@ -257,17 +317,18 @@ def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
 
     out = []
     for t in TASKS.values():
-        names = [f"zoo:{a}" for a in victim_aliases() if a.endswith(f"/{t.name}")]
-        specs = [*(["builtin:hopper"] if t.name == "hopper" else []), *names]
+        names = [f"zoo:{a}" for a in victim_aliases() if a.endswith(f"/{t.victims_of}")]
+        trained = [f"trained:{n}" for n, served in registered().items() if served == t.victims_of]
+        specs = [*(["builtin:hopper"] if t.victims_of == "hopper" else []), *names, *trained]
         out.append(
             TaskInfo(
                 t.name,
-                "single-agent",
+                "sparse" if t.goal else "single-agent",
                 t.obs_dim,
                 t.act_dim,
                 t.eps,
                 t.max_episode_steps,
-                "victim return",
+                f"success: {t.goal}" if t.goal else "victim return",
                 tuple(mark(s) for s in specs),
             )
         )

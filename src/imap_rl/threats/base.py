@@ -29,9 +29,10 @@ class EpisodeRecord:
     adversary_return: float
     """Sum of the adversary's extrinsic reward."""
     success: bool | None = None
-    """Victim success where defined (games: the victim won)."""
+    """Victim success in success tasks (sparse tasks: it reached the goal; games: it won)."""
     adversary_won: bool | None = None
-    """Games: the adversary won (ASR counts these)."""
+    """Success tasks: the adversary succeeded (games: it won; sparse tasks: the victim did not reach the
+    goal). ASR counts these."""
 
 
 @dataclass
@@ -61,7 +62,7 @@ class SlotStep:
     victim_reward: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
-    victim_won: np.ndarray  # games; False elsewhere
+    victim_won: np.ndarray  # success tasks, at episode ends; False elsewhere
     adversary_won: np.ndarray
 
 
@@ -92,6 +93,8 @@ class SlotThreat:
     act_dim: int
     victim_obs_dim: int
     is_game: bool = False
+    success_task: bool = False
+    """Episodes end in success or failure (games, sparse tasks): each records who succeeded."""
     _victim: Any  # the Victim under attack (set by the subclass)
 
     def _init_slots(self, n: int) -> None:
@@ -190,8 +193,8 @@ class SlotThreat:
                         float(self._ep[0, j]),
                         int(self._ep[2, j]),
                         float(self._ep[1, j]),
-                        success=bool(out.victim_won[j]) if self.is_game else None,
-                        adversary_won=bool(out.adversary_won[j]) if self.is_game else None,
+                        success=bool(out.victim_won[j]) if self.success_task else None,
+                        adversary_won=bool(out.adversary_won[j]) if self.success_task else None,
                     )
                 )
                 self.reset_slot(int(j), None)

@@ -36,6 +36,7 @@ class DirectStep:
     reward: np.ndarray  # (m,) the task's reward
     terminated: np.ndarray  # (m,) bool
     x_velocity: np.ndarray  # (m,)
+    x_position: np.ndarray  # (m,) Gymnasium's info["x_position"] after the step
 
 
 class DirectStepper:
@@ -91,12 +92,12 @@ class DirectStepper:
             contact_cost = p["_contact_cost_weight"] * np.sum(np.square(contact).reshape(len(idx), -1), axis=1)
             reward = (vx + healthy_reward) - (ctrl_cost + contact_cost)
             obs = np.concatenate([qpos[:, 2:], qvel, contact.reshape(len(idx), -1)], axis=1)
-            return DirectStep(obs, reward, self._terminated(healthy), vx)
+            return DirectStep(obs, reward, self._terminated(healthy), vx, after[:, 0])
         vx = vel
         forward = p["_forward_reward_weight"] * vx
         if self.kind == "HalfCheetah":
             obs = np.concatenate([qpos[:, 1:], qvel], axis=1)
-            return DirectStep(obs, forward - ctrl_cost, np.zeros(len(idx), bool), vx)
+            return DirectStep(obs, forward - ctrl_cost, np.zeros(len(idx), bool), vx, after)
         z, angle = qpos[:, 1], qpos[:, 2]
         (zlo, zhi), (alo, ahi) = p["_healthy_z_range"], p["_healthy_angle_range"]
         healthy = (zlo < z) & (z < zhi) & (alo < angle) & (angle < ahi)
@@ -106,7 +107,7 @@ class DirectStepper:
             healthy &= np.all((slo < state) & (state < shi), axis=1)
         obs = np.concatenate([qpos[:, 1:], np.clip(qvel, -10, 10)], axis=1)
         reward = (forward + self._healthy_reward(healthy)) - ctrl_cost
-        return DirectStep(obs, reward, self._terminated(healthy), vx)
+        return DirectStep(obs, reward, self._terminated(healthy), vx, after)
 
     def _simulate(self, datas: list[mujoco.MjData], actions: np.ndarray) -> None:
         model, fs = self.model, self.frame_skip

@@ -23,6 +23,7 @@ from .sim_threads import SimThreads
 
 class OpponentThreat(SlotThreat):
     is_game = True
+    success_task = True
 
     chunk = 2
     """Games per work item of the simulation threads."""

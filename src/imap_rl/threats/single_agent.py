@@ -9,6 +9,11 @@
 The victim acts deterministically unless told otherwise, and its recurrent state is reset
 at episode starts. The adversary's extrinsic reward is the task's black-box surrogate of
 victim failure (``white_box=True`` uses the negated victim reward instead, labelled so).
+
+On a sparse task (a :class:`~imap_rl.tasks.Goal`) an episode also ends when the victim reaches
+the goal; the adversary's black-box reward is then ``1 − success`` per step, and each episode
+records whether the victim succeeded (``victim_won``) or not (``adversary_won``: it fell or ran
+out of time).
 """
 
 from __future__ import annotations
@@ -60,6 +65,8 @@ class SingleAgentThreat(SlotThreat):
         # identical dynamics, vectorised bookkeeping (see .direct_mujoco); env.step otherwise
         self._direct = direct_stepper(self.envs, task.env_id, sim_threads) if direct else None
         self._elapsed = np.zeros(n_envs, np.int64)
+        self.goal = task.goal
+        self.success_task = task.goal is not None
         self._init_slots(n_envs)
 
     _SLOT_ARRAYS = (*SlotThreat._SLOT_ARRAYS, "_elapsed")
@@ -92,20 +99,39 @@ class SingleAgentThreat(SlotThreat):
         va = self.victim_actions(self._obs, np.asarray(actions, np.float32))
         vic_reward, vx = np.zeros(n), np.zeros(n)
         term, trunc = np.zeros(n, bool), np.zeros(n, bool)
+        x = np.zeros(n)
         idx = np.flatnonzero(active)
         if self._direct is not None and len(idx):
             out = self._direct.step(idx, va[idx])
             self._obs[idx], vic_reward[idx], term[idx], vx[idx] = out.obs, out.reward, out.terminated, out.x_velocity
+            x[idx] = out.x_position
             self._elapsed[idx] += 1
             trunc[idx] = self._elapsed[idx] >= self.task.max_episode_steps  # Gymnasium's TimeLimit
         else:
             for j in idx:
                 self._obs[j], vic_reward[j], term[j], trunc[j], info = self.envs[j].step(va[j])
                 vx[j] = self.task.forward_velocity(info)
+                x[j] = info.get("x_position", np.nan) if self.goal is not None else 0.0
         self._vobs[:] = self._obs
-        reward = -vic_reward if self.white_box else self.task.surrogate_reward(vx) * active
-        none = np.zeros(n, bool)
-        return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, none, none)
+        if self.goal is None:
+            reward = -vic_reward if self.white_box else self.task.surrogate_reward(vx) * active
+            none = np.zeros(n, bool)
+            return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, none, none)
+        success = self._reached(idx, x) & active
+        term |= success
+        reward = -vic_reward if self.white_box else (1.0 - success) * active
+        return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, success, (term | trunc) & ~success)
+
+    def _reached(self, idx: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Whether each slot's victim is at the goal after this step (stepped slots ``idx``)."""
+        assert self.goal is not None
+        pos = np.full(self.num_envs, -np.inf)
+        if self.goal.coordinate == "x":
+            pos[idx] = x[idx]
+        else:  # torso height
+            envs: list[Any] = [self.envs[j].unwrapped for j in idx]  # MujocoEnv
+            pos[idx] = [e.data.qpos[2] for e in envs]
+        return pos >= self.goal.threshold
 
     def render(self, j: int) -> np.ndarray:
         return np.asarray(self.envs[j].render())

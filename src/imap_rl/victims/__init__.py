@@ -8,6 +8,7 @@ spec                        loader
 ``atla:FILE.model``         an ATLA-format checkpoint (PPO/ATLA/SA-PPO/RADIAL/WocaR, MLP/LSTM)
 ``gym_compete:FILE.pkl``    a gym_compete agent-zoo parameter file (MLP or LSTM layout)
 ``sb3:MODEL.zip[+VN.pkl]``  a Stable-Baselines3 PPO/A2C model, optionally with VecNormalize
+``trained:NAME``            a victim made by ``imap-rl train-victim`` (its card checked, sha256-verified)
 ``native:FILE.npz``         imap-rl's pickle-free MLP victim format
 ``torchscript:FILE.pt``     a TorchScript module mapping observations to actions
 ``onnx:FILE.onnx``          an ONNX model mapping observations to actions
@@ -27,7 +28,7 @@ from .scripted import CallableVictim
 
 __all__ = ["CallableVictim", "MlpVictim", "ObsNormalizer", "Victim", "load_victim"]
 
-SCHEMES = ("builtin", "zoo", "atla", "gym_compete", "sb3", "native", "torchscript", "onnx", "py")
+SCHEMES = ("builtin", "zoo", "atla", "gym_compete", "sb3", "trained", "native", "torchscript", "onnx", "py")
 
 
 def _load_zoo(name: str, zoo_dir: Path | None) -> Victim:
@@ -94,6 +95,10 @@ def load_victim(spec: str | Victim, task: Task | GameTask | None = None, *, zoo_
 
         model, _, vecnorm = rest.partition("+")
         victim = load_sb3(Path(model), Path(vecnorm) if vecnorm else None)
+    elif scheme == "trained":
+        from .trained import load_trained
+
+        victim = load_trained(rest, task)
     elif scheme == "native":
         from .native import load_native_mlp
 
@@ -127,6 +132,10 @@ def _file_digests(scheme: str, rest: str, zoo_dir: Path | None) -> dict[str, str
         entry = find_entry(resolve_alias(rest))
         where = locate(entry, zoo_dir)
         return {f"zoo:{entry.path}" if where is None else str(where): entry.sha256}
+    if scheme == "trained":
+        from .trained import trained_files
+
+        return trained_files(rest)
     if scheme == "builtin":
         from .native import builtin_path
 

@@ -136,6 +136,31 @@ class MlpVictim(Normalized):
         return a
 
 
+@dataclass
+class SquashedMlpVictim(MlpVictim):
+    """A tanh-squashed Gaussian MLP policy (SB3 SAC's actor): the hidden layers give a latent, ``weights[-1]`` the
+    mean and ``log_std_weight``/``log_std_bias`` the state-dependent log std (clipped to [-20, 2]); the action
+    is ``tanh`` of the mean (or of a sample around it) rescaled to ``[action_low, action_high]``."""
+
+    log_std_weight: np.ndarray | None = None
+    log_std_bias: np.ndarray | None = None
+
+    def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
+        x = np.asarray(nobs, dtype=np.float32)
+        for w, b in zip(self._wt[:-1], self._b[:-1]):
+            x = self._act_fn(x @ w + b)
+        u = x @ self._wt[-1] + self._b[-1]
+        if not deterministic:
+            assert self.log_std_weight is not None and self.log_std_bias is not None
+            log_std = np.clip(x @ np.asarray(self.log_std_weight, np.float32).T + self.log_std_bias, -20.0, 2.0)
+            rng = rng if rng is not None else np.random.default_rng()
+            u = u + np.exp(log_std, dtype=np.float32) * rng.standard_normal(size=np.shape(u), dtype=np.float32)
+        a = np.tanh(u)
+        if self.action_low is None or self.action_high is None:
+            return a
+        return np.asarray(self.action_low + 0.5 * (a + 1.0) * (self.action_high - self.action_low), np.float32)
+
+
 def sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (np.tanh(0.5 * x) + 1.0)
 

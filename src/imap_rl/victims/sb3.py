@@ -1,4 +1,4 @@
-"""Loader for Stable-Baselines3 actor-critic models (PPO, A2C ``MlpPolicy``) and VecNormalize stats.
+"""Loader for Stable-Baselines3 models (PPO, A2C and SAC ``MlpPolicy``) and VecNormalize stats.
 
 ``PPO.load`` would cloudpickle-load parts of the zip; we never do. The weights come from
 ``policy.pth`` through ``torch.load(weights_only=True)``; the architecture from the
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ImapError
-from .base import MlpVictim, ObsNormalizer
+from .base import MlpVictim, ObsNormalizer, SquashedMlpVictim
 from .safe_pickle import RNG_MODULES, Inert, restricted_loads
 
 _SB3_INERT = (
@@ -80,11 +80,12 @@ def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
         raise ImapError(f"{path} is not a Stable-Baselines3 model zip ({type(exc).__name__}: {first})") from None
     if not isinstance(data, dict) or not isinstance(state, dict):
         raise ImapError(f"{path} is not a Stable-Baselines3 model zip (its data or policy.pth is not a mapping)")
+    if "actor.mu.weight" in state:
+        return _load_sac(path, data, state, vecnormalize)
     try:
         if "action_net.weight" not in state or "mlp_extractor.policy_net.0.weight" not in state:
             raise ImapError(
-                f"{path}: only actor-critic MlpPolicy models (PPO, A2C) are supported; "
-                f"found parameters {sorted(state)[:6]}"
+                f"{path}: only MlpPolicy models of PPO, A2C and SAC are supported; found parameters {sorted(state)[:6]}"
             )
         act_name = str(data.get("policy_kwargs", {}).get("activation_fn", "Tanh")).rstrip("'>").rsplit(".", 1)[-1]
         if act_name not in _ACTIVATIONS:
@@ -114,3 +115,45 @@ def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
         raise
     except (KeyError, AttributeError, TypeError, IndexError, ValueError) as exc:  # a zip that is not an SB3 model
         raise ImapError(f"{path} is not a supported Stable-Baselines3 model ({type(exc).__name__}: {exc})") from None
+
+
+def _action_bounds(data: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    space = _unpickle_b64(data["action_space"][":serialized:"])
+    if isinstance(space, Inert):
+        return np.asarray(space.get("low"), np.float32), np.asarray(space.get("high"), np.float32)
+    return None, None
+
+
+def _load_sac(path: Path, data: dict[str, Any], state: dict[str, Any], vecnormalize: Path | None) -> MlpVictim:
+    """SB3 SAC's actor: ``latent_pi`` (Linear + activation layers), ``mu`` and ``log_std`` heads, tanh-squashed."""
+    try:
+        act_name = str(data.get("policy_kwargs", {}).get("activation_fn", "ReLU")).rstrip("'>").rsplit(".", 1)[-1]
+        if act_name not in _ACTIVATIONS:
+            raise ImapError(f"{path}: unsupported activation {act_name}; supported: {', '.join(_ACTIVATIONS)}")
+        if data.get("policy_kwargs", {}).get("use_sde"):
+            raise ImapError(f"{path}: SAC with gSDE exploration is not supported")
+        layers = [k for k in state if k.startswith("actor.latent_pi.") and k.endswith(".weight")]
+        idx = sorted({int(k.split(".")[2]) for k in layers})
+        weights = [state[f"actor.latent_pi.{i}.weight"].numpy() for i in idx] + [state["actor.mu.weight"].numpy()]
+        biases = [state[f"actor.latent_pi.{i}.bias"].numpy() for i in idx] + [state["actor.mu.bias"].numpy()]
+        low, high = _action_bounds(data)
+        obs_dim = weights[0].shape[1]
+        normalizer = load_vecnormalize(vecnormalize) if vecnormalize else ObsNormalizer.identity(obs_dim)
+        act_dim = weights[-1].shape[0]
+        return SquashedMlpVictim(
+            weights,
+            biases,
+            normalizer,
+            np.zeros(act_dim, np.float32),
+            activation=_ACTIVATIONS[act_name],
+            action_low=low,
+            action_high=high,
+            description=f"sb3:{path}" + (f"+{vecnormalize}" if vecnormalize else ""),
+            log_std_weight=state["actor.log_std.weight"].numpy(),
+            log_std_bias=state["actor.log_std.bias"].numpy(),
+        )
+    except ImapError:
+        raise
+    except (KeyError, AttributeError, TypeError, IndexError, ValueError) as exc:
+        why = f"{type(exc).__name__}: {exc}"
+        raise ImapError(f"{path} is not a supported Stable-Baselines3 SAC model ({why})") from None

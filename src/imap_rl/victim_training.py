@@ -1,0 +1,217 @@
+"""``imap-rl train-victim``: train a victim with Stable-Baselines3, measure it, register it by name.
+
+The training is plain SB3 (``PPO`` or ``SAC`` with ``MlpPolicy`` and their library defaults, the
+env wrapped in ``Monitor`` and ``VecNormalize``): imap-rl adds no layer to the training loop, only
+the task's environment, a progress line, a measured card and a registry entry. A victim is trained
+on its task's own environment reward (a sparse task's victim on the dense task it is a goal over:
+the same victims serve both) and measured on the task it was asked for: success over 200
+deterministic episodes on a success task, the return elsewhere.
+
+Nothing is registered until training and measurement have finished: the files are written into a
+hidden folder beside the registry entry and renamed into place at the end.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import ImapError, check_field_types, check_range
+from .io import atomic_write_json, check_writable
+from .victims.trained import CARD, CARD_FORMAT, MODEL, VECNORM, registry_dir, sha256
+
+ALGOS: tuple[str, ...] = ("ppo", "sac")
+
+
+@dataclass
+class TrainVictimConfig:
+    """Settings of ``imap-rl train-victim`` (the CLI's defaults come from here)."""
+
+    task: str = "hopper"
+    """Task to train for (a sparse task trains on the dense task it is a goal over; imap-rl tasks lists them)."""
+    algo: str = "ppo"
+    """Stable-Baselines3 algorithm: ppo or sac (MlpPolicy, SB3's default hyperparameters)."""
+    steps: int = 1_000_000
+    """Environment steps of training."""
+    seed: int = 0
+    """Seed of SB3 and of the training environments."""
+    envs: int = 1
+    """Training environments (SB3's DummyVecEnv)."""
+    her: bool = False
+    """Hindsight experience replay (SAC on goal-conditioned tasks only)."""
+    name: str = ""
+    """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
+    eval_episodes: int = 200
+    """Deterministic no-attack episodes measured for the card."""
+
+    def validate(self) -> None:
+        from .tasks import resolve_task
+
+        check_field_types(self)
+        if self.algo not in ALGOS:
+            raise ImapError(f"unknown --algo '{self.algo}'; choose from {', '.join(ALGOS)}")
+        task = resolve_task(self.task)
+        if task.is_game:
+            raise ImapError(f"train-victim trains single-agent victims; {self.task} is a two-player game")
+        check_range("--steps", self.steps, 1, integer=True)
+        check_range("--seed", self.seed, 0, integer=True)
+        check_range("--envs", self.envs, 1, integer=True)
+        check_range("--eval-episodes", self.eval_episodes, 1, integer=True)
+        if self.her:
+            raise ImapError(f"--her needs a goal-conditioned task (dict observations); {self.task} has flat ones")
+        name = self.registry_name
+        if not name or "/" in name or name.startswith(".") or any(c.isspace() for c in name):
+            raise ImapError(f"--name must be a plain name (no '/', spaces or leading '.'), got {name!r}")
+
+    @property
+    def registry_name(self) -> str:
+        from .rundir import slug
+
+        return self.name or f"{slug(self.task)}-{self.algo}-s{self.seed}"
+
+
+@dataclass(frozen=True)
+class VictimCard:
+    """What ``train-victim`` returns (and writes as ``card.json``)."""
+
+    name: str
+    folder: Path
+    card: dict[str, Any]
+
+    @property
+    def spec(self) -> str:
+        return f"trained:{self.name}"
+
+
+ProgressFn = Callable[[int, int, float], None]
+"""(steps done, total steps, mean return of the last episodes) → None."""
+
+
+def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
+    """The SB3 model ``train-victim`` trains (also what the throughput benchmark compares with)."""
+    import stable_baselines3 as sb3
+
+    algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
+    return algo("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0)
+
+
+def make_training_env(cfg: TrainVictimConfig) -> Any:
+    """``cfg.envs`` Monitor-wrapped environments of the task's victims, under VecNormalize."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .tasks import get_task
+
+    dense = get_task(get_task(cfg.task).victims_of)
+    return VecNormalize(make_vec_env(dense.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=0.99)
+
+
+def _progress_callback(total: int, progress: ProgressFn | None) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Progress(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.returns: list[float] = []
+            self.last = 0
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                if "episode" in info:
+                    self.returns = [*self.returns[-19:], float(info["episode"]["r"])]
+            if progress is not None and (self.num_timesteps - self.last >= max(1, total // 100)):
+                self.last = self.num_timesteps
+                progress(self.num_timesteps, total, self.mean_return())
+            return True
+
+        def mean_return(self) -> float:
+            return sum(self.returns) / len(self.returns) if self.returns else float("nan")
+
+    return Progress()
+
+
+def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, command: str | None = None) -> VictimCard:
+    """Train, measure and register a victim (see the module doc); returns its card."""
+    from .evaluate import EvaluateConfig, evaluate, versions
+
+    cfg.validate()
+    name = cfg.registry_name
+    root = registry_dir()
+    final = root / name
+    if final.exists():
+        raise ImapError(f"a trained victim named {name} exists ({final}); choose another --name or remove it")
+    check_writable(root, "victim registry", folder=True)
+    staging = root / f".{name}.partial"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        venv = make_training_env(cfg)
+        model = make_sb3_model(cfg, venv)
+        t0 = time.perf_counter()
+        callback = _progress_callback(cfg.steps, progress)
+        model.learn(total_timesteps=cfg.steps, callback=callback)
+        wall = time.perf_counter() - t0
+        if progress is not None:
+            progress(cfg.steps, cfg.steps, callback.mean_return())
+        model.save(staging / MODEL)
+        venv.save(str(staging / VECNORM))
+        venv.close()
+        result = evaluate(
+            EvaluateConfig(
+                task=cfg.task,
+                victim=f"sb3:{staging / MODEL}+{staging / VECNORM}",
+                attacks=("none",),
+                episodes=cfg.eval_episodes,
+                envs=min(16, cfg.eval_episodes),
+            )
+        )
+        summary = result["results"]["none"]["summary"]
+        measured = {"episodes": summary["episodes"], "return": summary["mean"], "return_std": summary["std"]}
+        if "success" in summary:
+            measured |= {"success": summary["success"], "success_ci95": summary["success_ci95"]}
+        card = {
+            "format": CARD_FORMAT,
+            "version": 1,
+            "name": name,
+            "task": cfg.task,
+            "victim_task": _victim_task(cfg.task),
+            "algo": cfg.algo,
+            "steps": cfg.steps,
+            "seed": cfg.seed,
+            "config": asdict(cfg),
+            "command": command
+            or f"imap-rl train-victim --task {cfg.task} --algo {cfg.algo} --steps {cfg.steps} --seed {cfg.seed}",
+            "training_seconds": wall,
+            "training_steps_per_second": cfg.steps / wall,
+            "measured": measured,
+            "versions": {**versions(), "stable_baselines3": _sb3_version()},
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "sha256": {MODEL: sha256(staging / MODEL), VECNORM: sha256(staging / VECNORM)},
+        }
+        atomic_write_json(staging / CARD, card)
+        staging.rename(final)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return VictimCard(name, final, card)
+
+
+def _victim_task(task: str) -> str:
+    from .tasks import get_task
+
+    return get_task(task).victims_of
+
+
+def _sb3_version() -> str:
+    import stable_baselines3
+
+    return str(stable_baselines3.__version__)
+
+
+def command_line() -> str:
+    return " ".join(["imap-rl", *sys.argv[1:]])

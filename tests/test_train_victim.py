@@ -1,0 +1,82 @@
+"""``imap-rl train-victim``: SB3 training, a measured card, the registry, and refusals that write nothing."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from imap_rl.cli import app
+from imap_rl.tasks import get_task
+from imap_rl.victims import load_victim
+
+
+@pytest.fixture
+def registry(tmp_path, monkeypatch):
+    root = tmp_path / "victims"
+    monkeypatch.setenv("IMAP_RL_VICTIMS", str(root))
+    return root
+
+
+def run(*args):
+    return CliRunner().invoke(app, list(args))
+
+
+def _one_error_line(result):
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert lines[0].startswith("error:") and "Traceback" not in result.output, result.output
+    return lines[0]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, algo):
+    import stable_baselines3 as sb3
+
+    result = run("train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4")
+    assert result.exit_code == 0, result.output
+    folder = registry / f"sparse-hopper-{algo}-s0"
+    card = json.loads((folder / "card.json").read_text())
+    assert card["task"] == "sparse-hopper" and card["victim_task"] == "hopper" and card["algo"] == algo
+    assert card["steps"] == 150 and card["seed"] == 0 and card["measured"]["episodes"] == 4
+    assert 0 <= card["measured"]["success"] <= 1 and np.isfinite(card["measured"]["return"])
+    assert {"stable_baselines3", "torch", "mujoco", "gymnasium"} <= set(card["versions"])
+    assert set(card["sha256"]) == {"model.zip", "vecnormalize.pkl"}
+    assert not list(registry.glob(".*"))  # no staging folder left
+    # the sparse task's victim serves the dense task too, and acts as SB3's predict does
+    victim = load_victim(f"trained:sparse-hopper-{algo}-s0", get_task("hopper"))
+    model = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo].load(folder / "model.zip", device="cpu")
+    obs = np.random.default_rng(0).normal(size=(5, 11))
+    nobs = victim.normalize(obs)
+    want, _ = model.predict(nobs, deterministic=True)
+    np.testing.assert_allclose(victim.act(nobs), want, rtol=1e-4, atol=1e-5)
+    listed = json.loads(run("tasks", "--json").output)
+    assert f"trained:sparse-hopper-{algo}-s0" in next(t for t in listed if t["name"] == "hopper")["victims"]
+
+
+def test_train_victim_refusals_write_nothing(registry):
+    cases = [
+        (["--algo", "dqn"], "unknown --algo 'dqn'"),
+        (["--task", "sparse-nope"], "unknown task 'sparse-nope'"),
+        (["--task", "you-shall-not-pass"], "two-player game"),
+        (["--her"], "--her needs a goal-conditioned task"),
+        (["--steps", "0"], "--steps must be ≥ 1"),
+        (["--name", "../x"], "--name must be a plain name"),
+    ]
+    for args, message in cases:
+        assert message in _one_error_line(run("train-victim", *args))
+    assert not registry.exists()
+
+
+def test_a_victim_of_another_task_or_with_changed_files_is_refused(registry):
+    assert run("train-victim", "--steps", "200", "--eval-episodes", "2", "--name", "h").exit_code == 0
+    line = _one_error_line(run("evaluate", "--task", "walker2d", "--victim", "trained:h", "--episodes", "2"))
+    assert "trained for hopper, not for walker2d" in line
+    assert "exists" in _one_error_line(run("train-victim", "--steps", "200", "--name", "h"))
+    assert "no trained victim named 'g'" in _one_error_line(run("evaluate", "--victim", "trained:g"))
+    with open(registry / "h" / "model.zip", "ab") as f:
+        f.write(b"\0")
+    line = _one_error_line(run("evaluate", "--victim", "trained:h", "--episodes", "2"))
+    assert "does not match the sha256 on its card" in line
