@@ -2,7 +2,9 @@
 
 The training is plain SB3 (``PPO`` or ``SAC`` with ``MlpPolicy`` and their library defaults, the
 env wrapped in ``Monitor`` and ``VecNormalize``): imap-rl adds no layer to the training loop, only
-the task's environment, a progress line, a measured card and a registry entry. A victim is trained
+the task's environment, a progress line, a measured card and a registry entry. ``--her`` (SAC on a
+goal-conditioned task) trains ``MultiInputPolicy`` on the dict observations with a
+``HerReplayBuffer`` (future strategy, 4 sampled goals) and the settings in :data:`HER_SETTINGS`. A victim is trained
 on its task's own environment reward (a sparse task's victim on the dense task it is a goal over:
 the same victims serve both) and measured on the task it was asked for: success over 200
 deterministic episodes on a success task, the return elsewhere.
@@ -26,6 +28,14 @@ from .io import atomic_write_json, check_writable
 from .victims.trained import CARD, CARD_FORMAT, MODEL, VECNORM, registry_dir, sha256
 
 ALGOS: tuple[str, ...] = ("ppo", "sac")
+#: SAC settings of ``--her`` (goal-conditioned tasks): SB3's defaults otherwise.
+HER_SETTINGS: dict[str, Any] = {
+    "learning_rate": 1e-3,
+    "batch_size": 256,
+    "gamma": 0.95,
+    "learning_starts": 1000,
+    "policy_kwargs": {"net_arch": [64, 64], "n_critics": 1},
+}
 
 
 @dataclass
@@ -62,8 +72,16 @@ class TrainVictimConfig:
         check_range("--seed", self.seed, 0, integer=True)
         check_range("--envs", self.envs, 1, integer=True)
         check_range("--eval-episodes", self.eval_episodes, 1, integer=True)
-        if self.her:
+        from .tasks import GoalTask
+
+        if self.her and not isinstance(task, GoalTask):
             raise ImapError(f"--her needs a goal-conditioned task (dict observations); {self.task} has flat ones")
+        if self.her and self.algo != "sac":
+            raise ImapError("--her trains with SAC: add --algo sac")
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            raise ImapError("train-victim needs Stable-Baselines3: pip install 'imap-rl[sb3]'") from None
         name = self.registry_name
         if not name or "/" in name or name.startswith(".") or any(c.isspace() for c in name):
             raise ImapError(f"--name must be a plain name (no '/', spaces or leading '.'), got {name!r}")
@@ -96,6 +114,17 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
     """The SB3 model ``train-victim`` trains (also what the throughput benchmark compares with)."""
     import stable_baselines3 as sb3
 
+    if cfg.her:
+        return sb3.SAC(
+            "MultiInputPolicy",
+            venv,
+            replay_buffer_class=sb3.HerReplayBuffer,
+            replay_buffer_kwargs={"goal_selection_strategy": "future", "n_sampled_goal": 4},
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+            **HER_SETTINGS,
+        )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
     return algo("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0)
 
@@ -105,9 +134,13 @@ def make_training_env(cfg: TrainVictimConfig) -> Any:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from .tasks import get_task
+    from .tasks import GoalTask, get_task
 
-    dense = get_task(get_task(cfg.task).victims_of)
+    task = get_task(cfg.task)
+    if isinstance(task, GoalTask) and cfg.her:  # dict observations, the env's own sparse reward
+        venv = make_vec_env(task.make_goal_env, n_envs=cfg.envs, seed=cfg.seed)
+        return VecNormalize(venv, gamma=HER_SETTINGS["gamma"], norm_reward=False)
+    dense = get_task(task.victims_of)
     return VecNormalize(make_vec_env(dense.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=0.99)
 
 
@@ -189,7 +222,7 @@ def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, com
             "training_seconds": wall,
             "training_steps_per_second": cfg.steps / wall,
             "measured": measured,
-            "versions": {**versions(), "stable_baselines3": _sb3_version()},
+            "versions": {**versions(), **_training_versions()},
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "sha256": {MODEL: sha256(staging / MODEL), VECNORM: sha256(staging / VECNORM)},
         }
@@ -207,10 +240,16 @@ def _victim_task(task: str) -> str:
     return get_task(task).victims_of
 
 
-def _sb3_version() -> str:
-    import stable_baselines3
+def _training_versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
 
-    return str(stable_baselines3.__version__)
+    out = {}
+    for name in ("stable_baselines3", "gymnasium_robotics"):
+        try:
+            out[name] = version(name.replace("_", "-"))
+        except PackageNotFoundError:
+            continue
+    return out
 
 
 def command_line() -> str:

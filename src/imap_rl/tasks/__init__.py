@@ -1,5 +1,21 @@
-"""Task registry: environment factory, ε, black-box surrogate reward, forward velocity; games."""
+"""Task registry: environment factory, ε, black-box surrogate reward, forward velocity; sparse and
+goal-conditioned tasks; games."""
 
+from .goals import GOAL_TASKS, GoalTask
 from .registry import GAME_TASKS, TASKS, GameTask, Goal, Task, TaskInfo, get_task, resolve_task, task_infos
 
-__all__ = ["GAME_TASKS", "TASKS", "GameTask", "Goal", "Task", "TaskInfo", "get_task", "resolve_task", "task_infos"]
+TASKS.update(GOAL_TASKS)
+
+__all__ = [
+    "GAME_TASKS",
+    "GOAL_TASKS",
+    "TASKS",
+    "GameTask",
+    "Goal",
+    "GoalTask",
+    "Task",
+    "TaskInfo",
+    "get_task",
+    "resolve_task",
+    "task_infos",
+]

@@ -43,10 +43,13 @@ class Goal:
 
     coordinate: str
     """``x``: Gymnasium's ``info["x_position"]`` (the torso's x; Humanoid: the centre of mass);
-    ``z``: the torso's height ``qpos[2]``."""
+    ``z``: the torso's height ``qpos[2]``; ``success``: the environment's own success flag
+    (goal-conditioned tasks, :mod:`.goals`), reached at 1."""
     threshold: float
 
     def __str__(self) -> str:
+        if self.coordinate == "success":
+            return "reach the goal (the env's success flag)"
         return f"{self.coordinate} ≥ {self.threshold:g}"
 
 

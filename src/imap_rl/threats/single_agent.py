@@ -111,7 +111,9 @@ class SingleAgentThreat(SlotThreat):
             for j in idx:
                 self._obs[j], vic_reward[j], term[j], trunc[j], info = self.envs[j].step(va[j])
                 vx[j] = self.task.forward_velocity(info)
-                x[j] = info.get("x_position", np.nan) if self.goal is not None else 0.0
+                if self.goal is not None:  # the goal's coordinate; goal-conditioned tasks: their success flag
+                    flag = self.goal.coordinate == "success"
+                    x[j] = float(info.get("success", False)) if flag else info["x_position"]
         self._vobs[:] = self._obs
         if self.goal is None:
             reward = -vic_reward if self.white_box else self.task.surrogate_reward(vx) * active
@@ -126,7 +128,7 @@ class SingleAgentThreat(SlotThreat):
         """Whether each slot's victim is at the goal after this step (stepped slots ``idx``)."""
         assert self.goal is not None
         pos = np.full(self.num_envs, -np.inf)
-        if self.goal.coordinate == "x":
+        if self.goal.coordinate in ("x", "success"):
             pos[idx] = x[idx]
         else:  # torso height
             envs: list[Any] = [self.envs[j].unwrapped for j in idx]  # MujocoEnv

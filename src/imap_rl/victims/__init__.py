@@ -152,6 +152,14 @@ def _file_digests(scheme: str, rest: str, zoo_dir: Path | None) -> dict[str, str
 
 
 def _check_fits(victim: Victim, spec: str, task: Task | GameTask | None) -> Victim:
+    from ..tasks import GoalTask
+
+    if isinstance(task, GoalTask) and victim.obs_dim != task.obs_dim:
+        raise ImapError(
+            f"victim {spec} expects {victim.obs_dim}-dim observations, but task {task.name} is goal-conditioned: "
+            f"its victims read achieved_goal, desired_goal and observation as one {task.obs_dim}-dim vector "
+            "(train one with imap-rl train-victim --her)"
+        )
     if task is not None and victim.obs_dim != task.obs_dim:
         raise ImapError(
             f"victim {spec} expects {victim.obs_dim}-dim observations, but task {task.name} gives {task.obs_dim}"

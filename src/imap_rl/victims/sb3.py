@@ -44,7 +44,14 @@ def load_vecnormalize(path: Path) -> ObsNormalizer:
     vn = restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
     try:
         rms = vn.get("obs_rms")
-        mean, var = np.asarray(rms.get("mean"), np.float64), np.asarray(rms.get("var"), np.float64)
+        if isinstance(rms, dict):  # dict observations (goal-conditioned tasks): one normaliser per key
+            keys = sorted(rms)  # the observation's key order (imap_rl.tasks.goals)
+            if list(vn.get("norm_obs_keys") or keys) != keys:
+                raise ImapError(f"{path}: only VecNormalize files that normalise every observation key are supported")
+            mean = np.concatenate([np.asarray(rms[k].get("mean"), np.float64).ravel() for k in keys])
+            var = np.concatenate([np.asarray(rms[k].get("var"), np.float64).ravel() for k in keys])
+        else:
+            mean, var = np.asarray(rms.get("mean"), np.float64), np.asarray(rms.get("var"), np.float64)
         eps, clip = float(vn.get("epsilon")), float(vn.get("clip_obs"))
         norm_obs = bool(vn.get("norm_obs"))
     except (KeyError, AttributeError) as exc:

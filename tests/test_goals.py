@@ -1,0 +1,102 @@
+"""Goal-conditioned tasks (Gymnasium-Robotics mazes and FetchReach): the flat victim view, success, HER victims."""
+
+from __future__ import annotations
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from imap_rl.cli import app
+from imap_rl.errors import ImapError
+from imap_rl.evaluate import EvaluateConfig, evaluate
+from imap_rl.tasks import GOAL_TASKS, get_task
+from imap_rl.victims import load_victim
+
+
+@pytest.mark.parametrize("name", sorted(GOAL_TASKS))
+def test_the_victim_reads_the_dict_observation_as_one_vector_in_key_order(name):
+    task = get_task(name)
+    flat_env, dict_env = task.make_env(), task.make_goal_env()
+    flat, _ = flat_env.reset(seed=3)
+    parts, _ = dict_env.reset(seed=3)
+    # the space's key order, which SB3's MultiInputPolicy concatenates in (the dict returned is in another)
+    assert list(dict_env.observation_space.spaces) == ["achieved_goal", "desired_goal", "observation"]
+    assert flat.shape == (task.obs_dim,) == flat_env.observation_space.shape
+    np.testing.assert_array_equal(
+        flat, np.concatenate([parts[k] for k in ("achieved_goal", "desired_goal", "observation")])
+    )
+    a = np.zeros(task.act_dim, np.float32)
+    flat, _, _, _, info = flat_env.step(a)
+    parts, _, _, _, _ = dict_env.step(a)
+    np.testing.assert_array_equal(flat, np.concatenate([parts[k] for k in sorted(parts)]))
+    assert isinstance(info["success"], bool) and task.success_task and task.max_episode_steps > 0
+    flat_env.close()
+    dict_env.close()
+
+
+def test_fetch_reach_builds_under_this_mujoco_and_its_shipped_victim_succeeds():
+    import mujoco
+
+    env = get_task("fetch-reach").make_goal_env()  # Gymnasium-Robotics' own class asserts here on mujoco >= 4
+    u = env.unwrapped
+    u._utils.set_joint_qpos(u.model, u.data, "robot0:slide0", 0.3)
+    assert u._utils.get_joint_qpos(u.model, u.data, "robot0:slide0")[0] == pytest.approx(0.3)
+    assert int(mujoco.__version__.split(".")[0]) >= 3
+    result = evaluate(EvaluateConfig(task="fetch-reach", episodes=20, attacks=("none",)))
+    s = result["results"]["none"]["summary"]
+    assert result["victim"].startswith("trained:fetch-reach-sac-her")
+    assert s["success"] >= 0.9 and s["mean_length"] < 50, s  # measured: 200 of 200 episodes
+
+
+def test_a_plain_observation_victim_is_refused_on_a_goal_task():
+    with pytest.raises(ImapError, match="goal-conditioned: its victims read achieved_goal, desired_goal"):
+        load_victim("builtin:hopper", get_task("fetch-reach"))
+
+
+def test_her_is_refused_where_it_cannot_train(tmp_path, monkeypatch):
+    monkeypatch.setenv("IMAP_RL_VICTIMS", str(tmp_path / "victims"))
+    for args, msg in (
+        (["--task", "hopper", "--algo", "sac", "--her"], "needs a goal-conditioned task"),
+        (["--task", "fetch-reach", "--her"], "--her trains with SAC"),
+    ):
+        r = CliRunner().invoke(app, ["train-victim", *args])
+        assert r.exit_code == 2 and r.output.startswith("error:") and msg in r.output, r.output
+    assert not (tmp_path / "victims").exists()
+
+
+def test_a_her_victim_trains_registers_and_acts_as_sb3_predicts(tmp_path, monkeypatch):
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.env_util import make_vec_env
+
+    monkeypatch.setenv("IMAP_RL_VICTIMS", str(tmp_path / "victims"))
+    args = [
+        "train-victim",
+        "--task",
+        "fetch-reach",
+        "--algo",
+        "sac",
+        "--her",
+        "--steps",
+        "1100",
+        "--eval-episodes",
+        "4",
+    ]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    folder = tmp_path / "victims" / "fetch-reach-sac-s0"
+    card = json.loads((folder / "card.json").read_text())
+    assert card["victim_task"] == "fetch-reach" and card["config"]["her"] and "gymnasium_robotics" in card["versions"]
+    task = get_task("fetch-reach")
+    victim = load_victim("trained:fetch-reach-sac-s0", task)
+    env = task.make_goal_env()
+    model = SAC.load(folder / "model.zip", env=make_vec_env(task.make_goal_env, n_envs=1), device="cpu")
+    with open(folder / "vecnormalize.pkl", "rb") as f:  # our own file, written by this test
+        vecnorm = pickle.load(f)
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        want, _ = model.predict(vecnorm.normalize_obs({k: v[None] for k, v in obs.items()}), deterministic=True)
+        flat = np.concatenate([obs[k] for k in sorted(obs)])[None]
+        np.testing.assert_allclose(victim.act(victim.normalize(flat)), want, rtol=1e-4, atol=1e-5)
