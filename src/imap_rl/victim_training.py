@@ -5,9 +5,10 @@ env wrapped in ``Monitor`` and ``VecNormalize``): imap-rl adds no layer to the t
 the task's environment, a progress line, a measured card and a registry entry. ``--her`` (SAC on a
 goal-conditioned task) trains ``MultiInputPolicy`` on the dict observations with a
 ``HerReplayBuffer`` (future strategy, 4 sampled goals) and the settings in :data:`HER_SETTINGS`. A victim is trained
-on its task's own environment reward (a sparse task's victim on the dense task it is a goal over:
-the same victims serve both) and measured on the task it was asked for: success over 200
-deterministic episodes on a success task, the return elsewhere.
+on its task's environment and that environment's own reward (a sparse task's goal is applied by the
+threat, not by its env: a sparse task's victim trains on the dense reward, with the sparse task's
+500-step limit, and serves the dense task too) and is measured on the task it was asked for: success
+over 200 deterministic episodes on a success task, the return elsewhere.
 
 Nothing is registered until training and measurement have finished: the files are written into a
 hidden folder beside the registry entry and renamed into place at the end.
@@ -140,8 +141,8 @@ def make_training_env(cfg: TrainVictimConfig) -> Any:
     if isinstance(task, GoalTask) and cfg.her:  # dict observations, the env's own sparse reward
         venv = make_vec_env(task.make_goal_env, n_envs=cfg.envs, seed=cfg.seed)
         return VecNormalize(venv, gamma=HER_SETTINGS["gamma"], norm_reward=False)
-    dense = get_task(task.victims_of)
-    return VecNormalize(make_vec_env(dense.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=0.99)
+    # the env's own (dense) reward; a sparse task's goal lives in the threat, not in its env
+    return VecNormalize(make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=0.99)
 
 
 def _progress_callback(total: int, progress: ProgressFn | None) -> Any:

@@ -229,6 +229,41 @@ def sparse_task(name: str, goal: Goal, dense: Task) -> Task:
 
 TASKS.update({name: sparse_task(name, goal, TASKS[dense]) for name, (goal, dense) in SPARSE_GOALS.items()})
 
+# Humanoid and HumanoidStandup have no public victims: only their sparse tasks are registered, and their
+# victims come from `imap-rl train-victim` (victim_task names what a victim card must say). The paper
+# gives no ε for them; 0.15 is this project's choice (as for HalfCheetah and Ant).
+TASKS.update(
+    {
+        t.name: t
+        for t in [
+            Task(
+                "sparse-humanoid",
+                "Humanoid-v4",
+                376,
+                17,
+                eps=0.15,
+                vel_coef=0.0,
+                alive_coef=0.0,
+                max_episode_steps=SPARSE_HORIZON,
+                goal=Goal("x", 5.0),
+                victim_task="humanoid",
+            ),
+            Task(
+                "sparse-humanoid-standup",
+                "HumanoidStandup-v4",
+                376,
+                17,
+                eps=0.15,
+                vel_coef=0.0,
+                alive_coef=0.0,
+                max_episode_steps=SPARSE_HORIZON,
+                goal=Goal("z", 1.0),
+                victim_task="humanoid-standup",
+            ),
+        ]
+    }
+)
+
 
 @dataclass(frozen=True)
 class GameTask:

@@ -110,10 +110,10 @@ class SingleAgentThreat(SlotThreat):
         else:
             for j in idx:
                 self._obs[j], vic_reward[j], term[j], trunc[j], info = self.envs[j].step(va[j])
-                vx[j] = self.task.forward_velocity(info)
-                if self.goal is not None:  # the goal's coordinate; goal-conditioned tasks: their success flag
-                    flag = self.goal.coordinate == "success"
-                    x[j] = float(info.get("success", False)) if flag else info["x_position"]
+                if self.goal is None:
+                    vx[j] = self.task.forward_velocity(info)
+                elif self.goal.coordinate in ("x", "success"):  # goal-conditioned tasks: their success flag
+                    x[j] = info["x_position"] if self.goal.coordinate == "x" else float(info.get("success", False))
         self._vobs[:] = self._obs
         if self.goal is None:
             reward = -vic_reward if self.white_box else self.task.surrogate_reward(vx) * active
