@@ -85,7 +85,10 @@ def test_direct_and_gymnasium_stepping_agree_on_successes(zoo, task_name, horizo
 
 
 def test_evaluate_reports_the_success_rate():
-    result = evaluate(EvaluateConfig(task="sparse-hopper", episodes=20, envs=10, attacks=("none", "random")))
+    cfg = EvaluateConfig(
+        task="sparse-hopper", victim="builtin:hopper", episodes=20, envs=10, attacks=("none", "random")
+    )
+    result = evaluate(cfg)
     for name in ("none", "random"):
         s = result["results"][name]["summary"]
         assert s["success"] >= 0.9, s  # the built-in victim reaches x = 5 (measured: 20 of 20)
@@ -138,3 +141,17 @@ def test_a_sparse_study_trains_with_success_br_and_reports_success(tmp_path):
         assert r["metric"] == "success" and r["task"] == "sparse-hopper"
         assert all(0 <= v <= 1 for v in r["values"])
     assert "victim success (%)" in (tmp_path / "report" / "table.md").read_text()
+
+
+def test_a_study_names_a_sparse_tasks_victims_by_its_dense_task(tmp_path):
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(
+        SPARSE_SPEC.replace('tasks = ["sparse-hopper"]', 'tasks = ["sparse-ant", "hopper"]').replace(
+            'victims = ["builtin:hopper"]', 'victims = ["zoo:PPO/{task}"]'
+        )
+    )
+    cells = StudySpec.from_toml(spec_path).cells()
+    assert [(c.config.task, c.config.victim) for c in cells] == [
+        ("sparse-ant", "zoo:PPO/ant"),
+        ("hopper", "zoo:PPO/hopper"),
+    ]

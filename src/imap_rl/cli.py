@@ -283,9 +283,12 @@ def attack(
     ),
     **options: Any,
 ) -> None:
-    """Train an adversarial policy against a frozen victim, then evaluate the victim under it."""
+    """Train an adversarial policy against a frozen victim, then evaluate the victim under it (--method auto: a short
+    portfolio of attacks sharing --steps, the strongest reported)."""
     from .attack import attack as run_attack
 
+    if options["method"] == "auto":
+        return _attack_auto(ctx, run_dir, resume, options)
     cfg = None
     if resume is not None:
         _refuse_given(ctx, {"resume"}, f"a resumed run keeps the settings in {resume / 'config.json'}")
@@ -326,6 +329,40 @@ def attack(
         )
     )
     console.print(f"run directory: {outcome.run_dir}")
+
+
+def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, options: dict[str, Any]) -> None:
+    """``--method auto``: the portfolio of :mod:`imap_rl.portfolio` as a small study in the run directory."""
+    from .portfolio import attack_portfolio, check_portfolio, portfolio_for
+
+    if resume is not None:
+        raise ImapError("--method auto resumes by running the same command with the same --run-dir")
+    if _given(ctx, "schedule"):
+        raise ImapError("--schedule: --method auto runs its own attacks (each with its schedule)")
+    chosen = portfolio_for(options["task"])
+    method, _, schedule = chosen[0].partition("+")
+    cfg = build_config(AttackConfig, {**options, "method": method, "schedule": schedule or "const"})
+    cfg.validate()
+    chosen = check_portfolio(cfg, chosen)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    where = run_dir or Path("runs") / "attack" / f"{stamp}-{slug(cfg.task_name)}-{slug(cfg.victim or 'default')}-auto"
+    err_console.print(
+        f"--method auto: {' and '.join(chosen)}, {cfg.steps // len(chosen):,} steps each, in {where}", highlight=False
+    )
+    show = _StudyProgress()
+    try:
+        result = attack_portfolio(cfg, where, attacks=chosen, progress=show)
+    finally:
+        show.close()
+    pct = result.metric != "return"
+    table = Table(title=f"{cfg.task_name} · {cfg.victim or 'default victim'} · --method auto ({result.metric})")
+    for col in ("attack", "steps", "victim under attack", "no attack", "run directory"):
+        table.add_column(col, overflow="fold")
+    for r in result.ranking:
+        fmt = (lambda x: f"{100 * x:.1f} %") if pct else (lambda x: f"{x:.1f}")
+        table.add_row(r["attack"], f"{r['steps']:,}", fmt(r["value"]), fmt(r["clean"]), r["run_dir"])
+    console.print(table)
+    console.print(f"strongest: {result.best['attack']} · {where / 'portfolio.json'}", highlight=False)
 
 
 # every AttackConfig field is an option (nested PPO and bonus settings in their own help panels)

@@ -32,7 +32,8 @@ class AttackConfig:
     """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper); library
     calls: also a :class:`~imap_rl.victims.Victim` object."""
     method: str = "pc"
-    """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d."""
+    """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d; on the command line also auto (a short
+    portfolio sharing --steps: IMAP-PC and SA-RL, games IMAP-PC+BR and AP-MARL; the strongest is reported)."""
     schedule: str = "const"
     """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
     advantage_units: str = "raw"

@@ -5,7 +5,7 @@ A study is written as TOML (``imap-rl sweep SPEC.toml --dir STUDY_DIR``)::
     [study]
     name = "smoke"
     tasks = ["hopper"]
-    victims = ["builtin:hopper", "zoo:PPO/{task}"]   # {task} is replaced by each task's name
+    victims = ["builtin:hopper", "zoo:PPO/{task}"]   # {task}: each task's name (a sparse task: its dense task's)
     attacks = ["sa-rl", "pc", "pc+br"]               # METHOD or METHOD+SCHEDULE
     seeds = [0, 1]
     steps = [50000]
@@ -59,6 +59,13 @@ class Cell:
     config: Any  # AttackConfig
 
 
+def _victims_of(task: str) -> str:
+    from .tasks import resolve_task
+
+    t = resolve_task(task)
+    return str(getattr(t, "victims_of", t.name))
+
+
 @dataclass(frozen=True)
 class StudySpec:
     """A parsed study spec; :meth:`cells` expands it."""
@@ -69,7 +76,9 @@ class StudySpec:
     seeds: tuple[int, ...]
     steps: tuple[int, ...]
     victims: tuple[str, ...] = ()
-    """Victim specs; ``{task}`` is replaced by the task's name; empty: each task's default victim."""
+    """Victim specs; ``{task}`` is replaced by the name of the task whose victims serve the cell's task (its own
+    name; a sparse task's dense task, e.g. ``zoo:PPO/{task}`` on ``sparse-hopper`` is ``zoo:PPO/hopper``); empty:
+    each task's default victim."""
     options: dict[str, Any] = field(default_factory=dict)
     reuse: tuple[Path, ...] = ()
     """Folders of finished runs (study folders or record folders, relative to the spec file) from which a
@@ -131,8 +140,9 @@ class StudySpec:
         base = _config_from_options(self.options)
         out: list[Cell] = []
         for task in self.tasks:
+            victims_of = _victims_of(task)
             for victim in self.victims or (None,):
-                v = victim.replace("{task}", task) if victim else None
+                v = victim.replace("{task}", victims_of) if victim else None
                 for token in self.attacks:
                     method, schedule = parse_attack(token)
                     for steps in self.steps:

@@ -215,15 +215,15 @@ SPARSE_HORIZON = 500
 
 
 def sparse_task(name: str, goal: Goal, dense: Task) -> Task:
-    """The sparse version of a dense task: ``goal``, a 500-step limit, the dense task's victims."""
-    default = "builtin:hopper" if dense.default_victim == "builtin:hopper" else dense.default_victim
+    """The sparse version of a dense task: ``goal``, a 500-step limit, the dense task's victims (by default its
+    zoo PPO victim, the paper's)."""
     return replace(
         dense,
         name=name,
         max_episode_steps=SPARSE_HORIZON,
         goal=goal,
         victim_task=dense.name,
-        default_victim=default,
+        default_victim=f"zoo:PPO/{dense.name}",
     )
 
 
