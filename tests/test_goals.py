@@ -100,3 +100,18 @@ def test_a_her_victim_trains_registers_and_acts_as_sb3_predicts(tmp_path, monkey
         want, _ = model.predict(vecnorm.normalize_obs({k: v[None] for k, v in obs.items()}), deterministic=True)
         flat = np.concatenate([obs[k] for k in sorted(obs)])[None]
         np.testing.assert_allclose(victim.act(victim.normalize(flat)), want, rtol=1e-4, atol=1e-5)
+
+
+def test_goal_tasks_restart_their_environments_on_resume():
+    """Their goal is kept outside MuJoCo's state, so a checkpoint holds no environment state for them (the trainer
+    restarts the environments on resume instead of continuing with wrong goals)."""
+    from imap_rl.threats import make_threat
+
+    threat = make_threat("fetch-reach", None, 2)
+    threat.reset(seed=0)
+    assert threat.get_state() is None
+    threat.close()
+    hopper = make_threat("sparse-hopper", "builtin:hopper", 2)
+    hopper.reset(seed=0)
+    assert hopper.get_state() is not None
+    hopper.close()

@@ -36,10 +36,13 @@ def _attack(args: list[str]) -> subprocess.Popen:
 
 
 # a game (LSTM victim, two bodies) with -m slow; the single-agent case in the default suite
-@pytest.mark.parametrize("task, updates", [("hopper", 6), pytest.param("kick-and-defend", 4, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "task, updates", [("hopper", 6), ("sparse-hopper", 6), pytest.param("kick-and-defend", 4, marks=pytest.mark.slow)]
+)
 def test_a_killed_attack_resumes_to_the_uninterrupted_numbers(tmp_path, zoo, task, updates):
-    """Hopper (built-in MLP victim, direct MuJoCo stepping) and KickAndDefend (the zoo's LSTM kicker): IMAP-PC,
-    killed while training after its second checkpoint, resumed; the resumed run continues the same episodes."""
+    """Hopper (built-in MLP victim, direct MuJoCo stepping), SparseHopper (the zoo PPO victim; episodes end at the
+    goal) and KickAndDefend (the zoo's LSTM kicker): IMAP-PC, killed while training after its second checkpoint,
+    resumed; the resumed run continues the same episodes."""
     args = [
         "--task",
         task,

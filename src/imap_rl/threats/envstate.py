@@ -63,6 +63,8 @@ def env_state(env: gym.Env) -> dict[str, Any] | None:
     u = env.unwrapped
     if not (hasattr(u, "model") and hasattr(u, "data") and isinstance(u.data, mujoco.MjData)):
         return None
+    if hasattr(u, "goal"):  # goal-conditioned (Gymnasium-Robotics): the goal lives outside MuJoCo's state
+        return None
     limit = _time_limit(env)
     return {
         "mujoco": mujoco_state(u.model, u.data),
