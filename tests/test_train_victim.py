@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -80,3 +85,30 @@ def test_a_victim_of_another_task_or_with_changed_files_is_refused(registry):
         f.write(b"\0")
     line = _one_error_line(run("evaluate", "--victim", "trained:h", "--episodes", "2"))
     assert "does not match the sha256 on its card" in line
+
+
+def test_a_killed_training_resumes_from_its_checkpoint(registry):
+    """SIGKILL after the first checkpoint; the same command finishes the training from there (other settings,
+    or a checkpoint that does not match its sha256, are refused)."""
+    args = ["train-victim", "--steps", "6144", "--checkpoint-every", "2048", "--eval-episodes", "2", "--name", "k"]
+    env = {**os.environ, "IMAP_RL_VICTIMS": str(registry)}
+    p = subprocess.Popen([sys.executable, "-m", "imap_rl", *args], env=env, stderr=subprocess.DEVNULL)
+    progress = registry / ".k.partial" / "progress.json"
+    deadline = time.time() + 300
+    while not progress.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    done = json.loads(progress.read_text())["steps"]
+    assert 2048 <= done < 6144 and not (registry / "k").exists()
+    assert "with other settings" in _one_error_line(run(*args[:-2], "--name", "k", "--seed", "3"))
+    model = registry / ".k.partial" / json.loads(progress.read_text())["files"]["model"]
+    data = model.read_bytes()
+    model.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
+    assert "does not match" in _one_error_line(run(*args))
+    model.write_bytes(data)
+    result = run(*args)
+    assert result.exit_code == 0, result.output
+    card = json.loads((registry / "k" / "card.json").read_text())
+    assert card["steps"] == 6144 and not (registry / ".k.partial").exists()
+    assert not list((registry / "k").glob("checkpoint-*")) and not (registry / "k" / "progress.json").exists()

@@ -11,11 +11,18 @@ threat, not by its env: a sparse task's victim trains on the dense reward, with 
 over 200 deterministic episodes on a success task, the return elsewhere.
 
 Nothing is registered until training and measurement have finished: the files are written into a
-hidden folder beside the registry entry and renamed into place at the end.
+hidden folder beside the registry entry (``.<name>.partial``) and renamed into place at the end. Long
+trainings are resumable: every ``--checkpoint-every`` steps the model, its VecNormalize statistics and
+(SAC) its replay buffer are saved there under new names, then ``progress.json`` — steps done, wall time,
+the settings and the files' sha256 — is replaced, then the older files are removed, so a kill at any
+moment leaves one complete checkpoint. The same command again resumes from it: the settings must be
+the same, and each file must match its sha256 (only files this training wrote are ever deserialised,
+by SB3's own loaders).
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import sys
 import time
@@ -59,6 +66,8 @@ class TrainVictimConfig:
     """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
     eval_episodes: int = 200
     """Deterministic no-attack episodes measured for the card."""
+    checkpoint_every: int = 100_000
+    """Steps between checkpoints of the training (0: none); the same command again resumes from the last."""
 
     def validate(self) -> None:
         from .tasks import resolve_task
@@ -73,6 +82,7 @@ class TrainVictimConfig:
         check_range("--seed", self.seed, 0, integer=True)
         check_range("--envs", self.envs, 1, integer=True)
         check_range("--eval-episodes", self.eval_episodes, 1, integer=True)
+        check_range("--checkpoint-every", self.checkpoint_every, 0, integer=True)
         from .tasks import GoalTask
 
         if self.her and not isinstance(task, GoalTask):
@@ -145,7 +155,12 @@ def make_training_env(cfg: TrainVictimConfig) -> Any:
     return VecNormalize(make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=0.99)
 
 
-def _progress_callback(total: int, progress: ProgressFn | None) -> Any:
+PROGRESS = "progress.json"
+
+
+def _progress_callback(
+    total: int, progress: ProgressFn | None, checkpoint: Callable[[Any], None] | None = None, every: int = 0
+) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Progress(BaseCallback):
@@ -153,6 +168,7 @@ def _progress_callback(total: int, progress: ProgressFn | None) -> Any:
             super().__init__()
             self.returns: list[float] = []
             self.last = 0
+            self.last_checkpoint = -1
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", ()):
@@ -160,8 +176,19 @@ def _progress_callback(total: int, progress: ProgressFn | None) -> Any:
                     self.returns = [*self.returns[-19:], float(info["episode"]["r"])]
             if progress is not None and (self.num_timesteps - self.last >= max(1, total // 100)):
                 self.last = self.num_timesteps
-                progress(self.num_timesteps, total, self.mean_return())
+                progress(min(self.num_timesteps, total), total, self.mean_return())
             return True
+
+        def _on_training_start(self) -> None:
+            self.last_checkpoint = self.num_timesteps
+
+        def _on_rollout_end(self) -> None:
+            # between rollouts (PPO: a whole rollout buffer; SAC: every step), so a resume continues a whole one
+            if checkpoint is None or not every:
+                return
+            if self.num_timesteps - self.last_checkpoint >= every:
+                self.last_checkpoint = self.num_timesteps
+                checkpoint(self.model)
 
         def mean_return(self) -> float:
             return sum(self.returns) / len(self.returns) if self.returns else float("nan")
@@ -181,15 +208,26 @@ def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, com
         raise ImapError(f"a trained victim named {name} exists ({final}); choose another --name or remove it")
     check_writable(root, "victim registry", folder=True)
     staging = root / f".{name}.partial"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
+    previous = _read_progress(staging, cfg)  # refuses a partial training with other settings
+    if previous is None:
+        shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True, exist_ok=True)
     try:
         venv = make_training_env(cfg)
-        model = make_sb3_model(cfg, venv)
+        if previous is None:
+            model, done, spent = make_sb3_model(cfg, venv), 0, 0.0
+        else:
+            model, venv = _resume(cfg, staging, previous, venv)
+            done, spent = int(previous["steps"]), float(previous["training_seconds"])
         t0 = time.perf_counter()
-        callback = _progress_callback(cfg.steps, progress)
-        model.learn(total_timesteps=cfg.steps, callback=callback)
-        wall = time.perf_counter() - t0
+
+        def checkpoint(m: Any) -> None:
+            _save_checkpoint(cfg, staging, m, spent + time.perf_counter() - t0)
+
+        callback = _progress_callback(cfg.steps, progress, checkpoint, cfg.checkpoint_every)
+        if done < cfg.steps:
+            model.learn(total_timesteps=cfg.steps - done, callback=callback, reset_num_timesteps=previous is None)
+        wall = spent + time.perf_counter() - t0
         if progress is not None:
             progress(cfg.steps, cfg.steps, callback.mean_return())
         model.save(staging / MODEL)
@@ -228,11 +266,77 @@ def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, com
             "sha256": {MODEL: sha256(staging / MODEL), VECNORM: sha256(staging / VECNORM)},
         }
         atomic_write_json(staging / CARD, card)
+        for leftover in [*staging.glob("checkpoint-*"), staging / PROGRESS]:
+            leftover.unlink(missing_ok=True)
         staging.rename(final)
     except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+        if not (staging / PROGRESS).exists():  # nothing to resume from: leave nothing behind
+            shutil.rmtree(staging, ignore_errors=True)
         raise
     return VictimCard(name, final, card)
+
+
+def _checkpoint_files(step: int, off_policy: bool) -> dict[str, str]:
+    names = {"model": f"checkpoint-{step}-model.zip", "vecnormalize": f"checkpoint-{step}-vecnormalize.pkl"}
+    return names | ({"replay_buffer": f"checkpoint-{step}-replay.pkl"} if off_policy else {})
+
+
+def _save_checkpoint(cfg: TrainVictimConfig, staging: Path, model: Any, seconds: float) -> None:
+    """New files first, then ``progress.json`` naming them (atomically), then the older files go."""
+    step = int(model.num_timesteps)
+    files = _checkpoint_files(step, hasattr(model, "replay_buffer"))
+    model.save(staging / files["model"])
+    model.get_vec_normalize_env().save(str(staging / files["vecnormalize"]))
+    if "replay_buffer" in files:
+        model.save_replay_buffer(staging / files["replay_buffer"])
+    record = {
+        "config": asdict(cfg),
+        "steps": step,
+        "training_seconds": seconds,
+        "files": files,
+        "sha256": {k: sha256(staging / v) for k, v in files.items()},
+    }
+    atomic_write_json(staging / PROGRESS, record)
+    keep = set(files.values())
+    for old in staging.glob("checkpoint-*"):
+        if old.name not in keep:
+            old.unlink(missing_ok=True)
+
+
+def _read_progress(staging: Path, cfg: TrainVictimConfig) -> dict[str, Any] | None:
+    """The last checkpoint of a partial training of ``cfg`` (None: none to resume); other settings are refused."""
+    path = staging / PROGRESS
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+        same = record["config"] == asdict(cfg)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ImapError(f"{path} is unreadable ({exc}); remove {staging} to start afresh") from None
+    if not same:
+        raise ImapError(
+            f"a partial training of {cfg.registry_name} with other settings is in {staging} "
+            f"({record['config']}); run it with those settings to resume, or remove the folder"
+        )
+    for key, file in record["files"].items():
+        p = staging / file
+        if not p.is_file() or sha256(p) != record["sha256"][key]:
+            raise ImapError(f"{p} does not match {path}; refusing to resume from it (remove {staging})")
+    return dict(record)
+
+
+def _resume(cfg: TrainVictimConfig, staging: Path, record: dict[str, Any], venv: Any) -> tuple[Any, Any]:
+    """The model and VecNormalize of the checkpoint in ``record`` (files this training wrote, sha256-checked)."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    files = record["files"]
+    venv = VecNormalize.load(str(staging / files["vecnormalize"]), venv.venv)
+    algo: Any = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
+    model = algo.load(staging / files["model"], env=venv, device="cpu")
+    if "replay_buffer" in files:
+        model.load_replay_buffer(staging / files["replay_buffer"])
+    return model, venv
 
 
 def _victim_task(task: str) -> str:
