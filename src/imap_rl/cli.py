@@ -615,7 +615,8 @@ def tasks(
     console.print(table)
     console.print("victims (--victim):", highlight=False)
     for i in infos:  # below the table, so that long specs wrap instead of being cut at 80 columns
-        console.print(f"  {i.name}: {', '.join(i.victims)}", highlight=False, markup=False)
+        known = ", ".join(i.victims) or f"none here (train one: imap-rl train-victim --task {i.name})"
+        console.print(f"  {i.name}: {known}", highlight=False, markup=False)
 
 
 def train_victim(**options: Any) -> None:

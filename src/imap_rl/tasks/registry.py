@@ -49,7 +49,7 @@ class Goal:
 
     def __str__(self) -> str:
         if self.coordinate == "success":
-            return "reach the goal (the env's success flag)"
+            return "goal reached (env flag)"
         return f"{self.coordinate} ≥ {self.threshold:g}"
 
 
@@ -326,8 +326,8 @@ class TaskInfo:
 
     name: str
     kind: str
-    """``single-agent`` (observation / action threat), ``sparse`` (the same, scored by a goal) or ``game``
-    (the adversary plays the opponent)."""
+    """``single-agent`` (observation / action threat), ``sparse`` (the same, scored by a goal), ``goal`` (a
+    goal-conditioned task: the goal is part of the observation) or ``game`` (the adversary plays the opponent)."""
     obs_dim: int
     act_dim: int
     eps: float | None
@@ -361,7 +361,7 @@ def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
         out.append(
             TaskInfo(
                 t.name,
-                "sparse" if t.goal else "single-agent",
+                "goal" if hasattr(t, "make_goal_env") else "sparse" if t.goal else "single-agent",
                 t.obs_dim,
                 t.act_dim,
                 t.eps,
