@@ -154,7 +154,10 @@ def test_tasks_lists_every_task_with_its_victims(zoo):
     assert r.returncode == 0, r.stderr
     infos = {t["name"]: t for t in json.loads(r.stdout)}
     dense = {"hopper", "walker2d", "halfcheetah", "ant"}
-    assert set(infos) == dense | {f"sparse-{t}" for t in dense} | {"you-shall-not-pass", "kick-and-defend"}
+    sparse = {f"sparse-{t}" for t in [*dense, "humanoid", "humanoid-standup"]}
+    goals = {"point-umaze", "point-medium", "ant-umaze", "ant-4rooms", "fetch-reach"}
+    assert set(infos) == dense | sparse | goals | {"you-shall-not-pass", "kick-and-defend"}
+    assert infos["fetch-reach"]["kind"] == "goal" and infos["sparse-ant"]["kind"] == "sparse"
     hopper = infos["hopper"]
     assert (hopper["obs_dim"], hopper["act_dim"], hopper["eps"], hopper["horizon"]) == (11, 3, 0.075, 1000)
     assert {"builtin:hopper", "zoo:PPO/hopper", "zoo:ATLA-PPO/hopper", "zoo:SA-PPO/hopper"} <= set(hopper["victims"])
