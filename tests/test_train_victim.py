@@ -49,7 +49,7 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     assert 0 <= card["measured"]["success"] <= 1 and np.isfinite(card["measured"]["return"])
     assert {"stable_baselines3", "torch", "mujoco", "gymnasium"} <= set(card["versions"])
     assert set(card["sha256"]) == {"model.zip", "vecnormalize.pkl"}
-    assert not list(registry.glob(".*"))  # no staging folder left
+    assert not list(registry.glob(".*.partial"))  # no staging folder left
     # the sparse task's victim serves the dense task too, and acts as SB3's predict does
     victim = load_victim(f"trained:sparse-hopper-{algo}-s0", get_task("hopper"))
     model = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo].load(folder / "model.zip", device="cpu")
@@ -80,6 +80,11 @@ def test_a_victim_of_another_task_or_with_changed_files_is_refused(registry):
     line = _one_error_line(run("evaluate", "--task", "walker2d", "--victim", "trained:h", "--episodes", "2"))
     assert "trained for hopper, not for walker2d" in line
     assert "exists" in _one_error_line(run("train-victim", "--steps", "200", "--name", "h"))
+    from imap_rl.io import exclusive_lock
+
+    with exclusive_lock(registry / ".h2.lock", "a test"):  # another process training the same name
+        line = _one_error_line(run("train-victim", "--steps", "200", "--name", "h2"))
+    assert f"is in use by pid {os.getpid()}" in line and not (registry / ".h2.partial").exists()
     assert "no trained victim named 'g'" in _one_error_line(run("evaluate", "--victim", "trained:g"))
     with open(registry / "h" / "model.zip", "ab") as f:
         f.write(b"\0")

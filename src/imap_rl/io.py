@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -73,3 +76,29 @@ def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
         parent = parent.parent
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise ImapError(f"{what} {path}: {parent} is not a writable folder")
+
+
+@contextmanager
+def exclusive_lock(path: Path, what: str) -> Iterator[None]:
+    """Hold ``path`` (a lock file) for this process: a second process fails at once with an ImapError naming
+    ``what`` and the holder. The lock is the kernel's (``flock``): released when the holder ends, however."""
+    import fcntl
+
+    from .errors import ImapError
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+            raise ImapError(
+                f"{what} is in use by {holder}; wait for it to end (or stop it) before running this one"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock

@@ -22,7 +22,6 @@ import csv
 import io
 import json
 import os
-import socket
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -90,25 +89,12 @@ class RunDir:
         """Hold the run directory for this process: a second process (another ``attack --resume``, a
         second sweep) fails at once, naming the holder. The lock is the kernel's (``flock``), so
         it is released when the holder ends, however it ends."""
-        import fcntl
+        from .io import exclusive_lock
 
         self.path.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
-                raise ImapError(
-                    f"run directory {self.path} is in use by {holder}; wait for it to end "
-                    "(or stop it) before running this one"
-                ) from None
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+        with exclusive_lock(self.lock_path, f"run directory {self.path}"):
             self._remove_stale_staging()
             yield
-        finally:
-            os.close(fd)  # releases the lock
 
     def _remove_stale_staging(self) -> None:
         """Delete the staging files (``.NAME.*.tmp``, :func:`imap_rl.io.atomic_write_bytes`) a killed writer left:

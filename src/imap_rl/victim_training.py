@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ImapError, check_field_types, check_range
-from .io import atomic_write_json, check_writable
+from .io import atomic_write_json, check_writable, exclusive_lock
 from .victims.trained import CARD, CARD_FORMAT, MODEL, VECNORM, registry_dir, sha256
 
 ALGOS: tuple[str, ...] = ("ppo", "sac")
@@ -197,9 +197,8 @@ def _progress_callback(
 
 
 def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, command: str | None = None) -> VictimCard:
-    """Train, measure and register a victim (see the module doc); returns its card."""
-    from .evaluate import EvaluateConfig, evaluate, versions
-
+    """Train, measure and register a victim (see the module doc); returns its card. One process at a time trains
+    a given name (a second fails at once, naming the first)."""
     cfg.validate()
     name = cfg.registry_name
     root = registry_dir()
@@ -207,6 +206,16 @@ def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, com
     if final.exists():
         raise ImapError(f"a trained victim named {name} exists ({final}); choose another --name or remove it")
     check_writable(root, "victim registry", folder=True)
+    with exclusive_lock(root / f".{name}.lock", f"the training of trained victim {name}"):
+        return _train(cfg, progress, command, root, final)
+
+
+def _train(
+    cfg: TrainVictimConfig, progress: ProgressFn | None, command: str | None, root: Path, final: Path
+) -> VictimCard:
+    from .evaluate import EvaluateConfig, evaluate, versions
+
+    name = cfg.registry_name
     staging = root / f".{name}.partial"
     previous = _read_progress(staging, cfg)  # refuses a partial training with other settings
     if previous is None:
