@@ -242,3 +242,14 @@ BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
 EPS_MAX = {"observation": 10.0, "action": 2.0}
 ADVANTAGE_UNITS: tuple[str, ...] = ("raw", "per-stream")
 """Choices of ``AttackConfig.advantage_units``."""
+
+
+def parse_attack(token: str) -> tuple[str, str]:
+    """An attack as studies and reports name it: ``"pc+br"`` → ("pc", "br"); ``"sa-rl"`` → ("sa-rl", "const")."""
+    method, _, schedule = token.partition("+")
+    return method, schedule or "const"
+
+
+def attack_label(method: str, schedule: str) -> str:
+    """The inverse of :func:`parse_attack`: ``pc+br``, ``sa-rl`` (the report's column names)."""
+    return method if schedule == "const" else f"{method}+{schedule}"

@@ -53,7 +53,7 @@ def portfolio_for(task: Any) -> tuple[str, ...]:
 
 def check_portfolio(cfg: AttackConfig, attacks: tuple[str, ...] | None = None) -> tuple[str, ...]:
     """The attacks a portfolio runs (default: the task's), each checked with its share of ``cfg.steps``."""
-    from .study import parse_attack
+    from .config import parse_attack
 
     if not isinstance(cfg.task, str) or not (cfg.victim is None or isinstance(cfg.victim, str)):
         raise ImapError("--method auto runs a small study: give the task and victim by name, not as objects")
@@ -97,9 +97,8 @@ def attack_portfolio(
 ) -> PortfolioResult:
     """Run ``attacks`` (default: the task's portfolio) on ``cfg``'s task and victim with ``cfg.steps`` steps in
     all, split equally; ``cfg.method`` and ``cfg.schedule`` are ignored. Task and victim must be names."""
-    from .report import _metric
     from .study import StudySpec, run_study
-    from .tasks import resolve_task
+    from .tasks import score_of
 
     chosen = check_portfolio(cfg, attacks)
     share = cfg.steps // len(chosen)
@@ -117,7 +116,7 @@ def attack_portfolio(
     failed = [o for o in result.outcomes if o.status == "failed"]
     if failed:
         raise ImapError(f"--method auto: {failed[0].name} failed: {failed[0].error}")
-    metric = _metric((cfg.task, "opponent" if resolve_task(cfg.task).is_game else cfg.threat, None, cfg.norm))
+    metric = score_of(cfg.task_name)
     key = "mean" if metric == "return" else metric
     rows: list[dict[str, Any]] = []
     for cell in spec.cells():
@@ -140,6 +139,6 @@ def attack_portfolio(
 
 
 def _label(cfg: AttackConfig) -> str:
-    from .study import attack_label
+    from .config import attack_label
 
     return attack_label(cfg.method, cfg.schedule)

@@ -70,7 +70,7 @@ class Run:
 
     @property
     def attack(self) -> str:
-        from .study import attack_label
+        from .config import attack_label
 
         label = attack_label(self.config["method"], self.config["schedule"])
         return f"{label} [{self.variant}]" if self.variant else label
@@ -96,14 +96,13 @@ def _is_game(task: str) -> bool:
         return False
 
 
-def _is_sparse(task: str) -> bool:
-    from .tasks import resolve_task
+def _score_of(task: str) -> str:
+    from .tasks import score_of
 
     try:
-        t = resolve_task(task)
-    except ImapError:
-        return False
-    return t.success_task and not t.is_game
+        return score_of(task)
+    except ImapError:  # a run of a task this version does not know
+        return "return"
 
 
 def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
@@ -330,9 +329,7 @@ def build_rows(runs: list[Run]) -> list[Row]:
 
 def _metric(group: tuple[Any, ...]) -> str:
     """What a group's numbers are: ``asr`` (games), ``success`` (the victim's, sparse tasks) or ``return``."""
-    if group[1] == "opponent":
-        return "asr"
-    return "success" if _is_sparse(group[0]) else "return"
+    return "asr" if group[1] == "opponent" else _score_of(group[0])
 
 
 def _percent(group: tuple[Any, ...]) -> bool:

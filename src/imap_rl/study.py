@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .config import attack_label, parse_attack
 from .errors import ImapError
 from .io import atomic_write_bytes, atomic_write_json
 from .rundir import RunDir, slug
@@ -159,17 +160,6 @@ class StudySpec:
             dup = next(n for n in names if names.count(n) > 1)
             raise ImapError(f"study {self.name}: two cells share the name {dup} (a value repeated in the spec?)")
         return out
-
-
-def parse_attack(token: str) -> tuple[str, str]:
-    """``"pc+br"`` → ("pc", "br"); ``"sa-rl"`` → ("sa-rl", "const")."""
-    method, _, schedule = token.partition("+")
-    return method, schedule or "const"
-
-
-def attack_label(method: str, schedule: str) -> str:
-    """The inverse of :func:`parse_attack`: ``pc+br``, ``sa-rl`` (the report's column names)."""
-    return method if schedule == "const" else f"{method}+{schedule}"
 
 
 def _steps_label(steps: int) -> str:

@@ -2,7 +2,18 @@
 goal-conditioned tasks; games."""
 
 from .goals import GOAL_TASKS, GoalTask
-from .registry import GAME_TASKS, TASKS, GameTask, Goal, Task, TaskInfo, get_task, resolve_task, task_infos
+from .registry import (
+    GAME_TASKS,
+    TASKS,
+    GameTask,
+    Goal,
+    Task,
+    TaskInfo,
+    get_task,
+    resolve_task,
+    score_of,
+    task_infos,
+)
 
 TASKS.update(GOAL_TASKS)
 
@@ -17,5 +28,6 @@ __all__ = [
     "TaskInfo",
     "get_task",
     "resolve_task",
+    "score_of",
     "task_infos",
 ]

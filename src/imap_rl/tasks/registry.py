@@ -312,6 +312,13 @@ def get_task(name: str) -> Task:
     return by_key[key]
 
 
+def score_of(task: str | Task | GameTask) -> str:
+    """What a task's victim is scored by: ``asr`` (games: the adversary's win rate), ``success`` (sparse and
+    goal-conditioned tasks: the victim's success rate) or ``return``."""
+    t = resolve_task(task)
+    return "asr" if t.is_game else "success" if t.success_task else "return"
+
+
 def resolve_task(name: str | Task | GameTask) -> Task | GameTask:
     """A single-agent task or a game by name (a task object is returned as it is)."""
     if not isinstance(name, str):
