@@ -591,7 +591,7 @@ def tasks(
     import dataclasses
     import json
 
-    from .tasks import task_infos
+    from .catalog import task_infos
 
     infos = task_infos(zoo_dir)
     if json_out:

@@ -8,11 +8,9 @@ from .registry import (
     GameTask,
     Goal,
     Task,
-    TaskInfo,
     get_task,
     resolve_task,
     score_of,
-    task_infos,
 )
 
 TASKS.update(GOAL_TASKS)
@@ -25,9 +23,7 @@ __all__ = [
     "Goal",
     "GoalTask",
     "Task",
-    "TaskInfo",
     "get_task",
     "resolve_task",
     "score_of",
-    "task_infos",
 ]
