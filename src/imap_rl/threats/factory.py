@@ -42,6 +42,14 @@ def make_threat(
     from .single_agent import SingleAgentThreat
 
     task = resolve_task(task_name)
+    if victim_spec is None and not task.default_victim:
+        from ..errors import ImapError
+
+        her = " --algo sac --her" if hasattr(task, "make_goal_env") else ""
+        raise ImapError(
+            f"task {task.name} has no default victim: give --victim, e.g. one trained with "
+            f"imap-rl train-victim --task {task.name}{her} (then --victim trained:NAME)"
+        )
     victim = load_victim(victim_spec if victim_spec is not None else task.default_victim, task)
     rng = np.random.default_rng(seed)
     if isinstance(task, GameTask):
