@@ -231,27 +231,28 @@ def _results_table(title: str, results: dict[str, Any], clean: float | None = No
     for col in cols:
         first = col in ("attack", "opponent")
         table.add_column(col, justify="left" if first else "right", no_wrap=first, min_width=9 if first else None)
+
+    def rate(s: dict[str, Any], key: str) -> tuple[str, str]:  # a rate and its Wilson interval, in %
+        lo, hi = s[f"{key}_ci95"]
+        return f"{100 * s[key]:.1f} %", f"{100 * lo:.1f}–{100 * hi:.1f} %"
+
     for name, r in results.items():
         s = r["summary"]
         if game:
-            lo, hi = s["asr_ci95"]
             table.add_row(
                 name,
                 str(s["episodes"]),
-                f"{100 * s['asr']:.1f} %",
-                f"{100 * lo:.1f}–{100 * hi:.1f} %",
+                *rate(s, "asr"),
                 f"{100 * s['victim_win_rate']:.1f} %",
                 f"{100 * s['draw_rate']:.1f} %",
                 f"{s['mean_length']:.1f}",
             )
             continue
         if sparse:
-            lo, hi = s["success_ci95"]
             table.add_row(
                 name,
                 str(s["episodes"]),
-                f"{100 * s['success']:.1f} %",
-                f"{100 * lo:.1f}–{100 * hi:.1f} %",
+                *rate(s, "success"),
                 f"{s['mean']:.1f}",
                 f"{s['std']:.1f}",
                 f"{s['mean_length']:.1f}",

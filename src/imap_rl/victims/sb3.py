@@ -101,10 +101,7 @@ def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
         weights = [state[f"mlp_extractor.policy_net.{i}.weight"].numpy() for i in idx]
         weights.append(state["action_net.weight"].numpy())
         biases = [state[f"mlp_extractor.policy_net.{i}.bias"].numpy() for i in idx] + [state["action_net.bias"].numpy()]
-        space = _unpickle_b64(data["action_space"][":serialized:"])
-        low = high = None
-        if isinstance(space, Inert):
-            low, high = np.asarray(space.get("low"), np.float32), np.asarray(space.get("high"), np.float32)
+        low, high = _action_bounds(data)
         obs_dim = weights[0].shape[1]
         normalizer = load_vecnormalize(vecnormalize) if vecnormalize else ObsNormalizer.identity(obs_dim)
         desc = f"sb3:{path}" + (f"+{vecnormalize}" if vecnormalize else "")

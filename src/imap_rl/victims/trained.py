@@ -18,7 +18,6 @@ with the package live in ``imap_rl/victims/data/trained`` and are found after it
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -40,7 +39,9 @@ def registry_dir() -> Path:
 
 
 def sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    from ..zoo.manifest import sha256_bytes
+
+    return sha256_bytes(Path(path).read_bytes())
 
 
 def locate(name: str) -> Path:
