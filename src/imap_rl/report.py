@@ -7,7 +7,7 @@ Input: study folders (``imap-rl sweep --dir``) and/or attack run directories. Ou
     curves-<group>.png                           victim return (sparse tasks: success; games: ASR) vs adversary steps
     bars-<group>.png                             the table as bars with their intervals
     videos/<victim>.gif                          one episode under the row's strongest attack
-    index.html                                   all of it in one self-contained page
+    index.html                                   all of it in one page that shows the files above (keep them together)
 
 A *group* is one task × threat × ε × norm: runs that differ in any of these are never put in one
 table; each group gets its own clearly labelled table (and ``table.json`` names them per row).
@@ -18,7 +18,6 @@ fixed seed; one seed: the interval is that seed's value). The strongest attack o
 
 from __future__ import annotations
 
-import base64
 import csv
 import html
 import io
@@ -639,19 +638,16 @@ def render_video(run: Run, max_steps: int = 240) -> bytes:
 # ------------------------------------------------------------------- page
 
 
-def _b64(data: bytes, mime: str) -> str:
-    return f"data:{mime};base64,{base64.b64encode(data).decode()}"
-
-
 def render_html(
     rows: list[Row],
-    images: dict[tuple[Any, ...], tuple[bytes, bytes]],
-    videos: dict[tuple[Any, ...], list[tuple[str, str, bytes]]],
+    images: dict[tuple[Any, ...], tuple[str, str]],
+    videos: dict[tuple[Any, ...], list[tuple[str, str, str]]],
     runs: list[Run],
     unfinished: list[Path],
     extra: str = "",
 ) -> str:
-    """The report page; ``extra``: an HTML section placed after the tables (the reference comparison)."""
+    """The report page; ``images`` and ``videos`` name files beside it (relative paths: the page stays light and
+    the folder moves as one); ``extra``: an HTML section placed after the tables (the reference comparison)."""
     versions = sorted({json.dumps(r.evaluation.get("versions", {}), sort_keys=True) for r in runs})
     parts = [
         "<!doctype html><html lang='en'><head><meta charset='utf-8'><title>imap-rl attack report</title>",
@@ -685,11 +681,11 @@ def render_html(
         parts.append("</table>")
         if group in images:
             curves_png, bars_png = images[group]
-            parts.append(f"<img alt='learning curves' src='{_b64(curves_png, 'image/png')}'>")
-            parts.append(f"<img alt='bar chart' src='{_b64(bars_png, 'image/png')}'>")
+            parts.append(f"<img alt='learning curves' src='{html.escape(curves_png)}'>")
+            parts.append(f"<img alt='bar chart' src='{html.escape(bars_png)}'>")
         for victim, attack, gif in videos.get(group, []):
             parts.append(
-                f"<figure><img alt='video of {html.escape(victim)}' src='{_b64(gif, 'image/gif')}'>"
+                f"<figure><img alt='video of {html.escape(victim)}' src='{html.escape(gif)}' loading='lazy'>"
                 f"<figcaption>{html.escape(victim)} under {html.escape(attack)} (episode 0)</figcaption>"
                 "</figure>"
             )
@@ -760,15 +756,15 @@ def report(
         ).encode(),
         "table.tex": render_latex(rows).encode(),
     }
-    images: dict[Any, tuple[bytes, bytes]] = {}
-    clips: dict[Any, list[tuple[str, str, bytes]]] = defaultdict(list)
+    images: dict[Any, tuple[str, str]] = {}
+    clips: dict[Any, list[tuple[str, str, str]]] = defaultdict(list)
     groups = _groups(rows)
     if plots:
         curves = _curves(runs)
         for group, grows in groups.items():
-            images[group] = plot_group(group, grows, curves.get(group, {}))
             name = slug(f"{group[0]}-{group[1]}-{group[2] if group[2] is not None else ''}")
-            files[f"curves-{name}.png"], files[f"bars-{name}.png"] = images[group]
+            images[group] = (f"curves-{name}.png", f"bars-{name}.png")
+            files[images[group][0]], files[images[group][1]] = plot_group(group, grows, curves.get(group, {}))
     if videos:
         for group, grows in groups.items():
             _, lines = _table(grows)
@@ -777,9 +773,9 @@ def report(
                 if best is None:
                     continue
                 run = next(r for r in runs if str(r.path) == cells[best].run_dirs[0])
-                gif = render_video(run)
+                gif = f"videos/{slug(group[0] + '-' + victim)}-{_steps_text(b)}.gif"
+                files[gif] = render_video(run)
                 clips[group].append((victim, f"{best} ({_steps_text(b)}, seed {run.config['seed']})", gif))
-                files[f"videos/{slug(group[0] + '-' + victim)}-{_steps_text(b)}.gif"] = gif
     extra = ""
     if ref is not None:
         comp = comparison.compare(rows, ref)
