@@ -42,6 +42,8 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
 
     result = run("train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4")
     assert result.exit_code == 0, result.output
+    progress = [ln for ln in result.output.splitlines() if ln.startswith(f"train-victim sparse-hopper-{algo}-s0:")]
+    assert progress and all("ETA" in ln for ln in progress), result.output  # each progress line whole, unwrapped
     folder = registry / f"sparse-hopper-{algo}-s0"
     card = json.loads((folder / "card.json").read_text())
     assert card["task"] == "sparse-hopper" and card["victim_task"] == "hopper" and card["algo"] == algo
@@ -49,6 +51,7 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     assert 0 <= card["measured"]["success"] <= 1 and np.isfinite(card["measured"]["return"])
     assert {"stable_baselines3", "torch", "mujoco", "gymnasium"} <= set(card["versions"])
     assert set(card["sha256"]) == {"model.zip", "vecnormalize.pkl"}
+    assert card["config"]["gamma"] is None and card["gamma"] == 0.99
     assert not list(registry.glob(".*.partial"))  # no staging folder left
     # the sparse task's victim serves the dense task too, and acts as SB3's predict does
     victim = load_victim(f"trained:sparse-hopper-{algo}-s0", get_task("hopper"))
@@ -69,6 +72,8 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--her"], "--her needs a goal-conditioned task"),
         (["--steps", "0"], "--steps must be ≥ 1"),
         (["--name", "../x"], "--name must be a plain name"),
+        (["--gamma", "0"], "--gamma must be"),
+        (["--gamma", "1.5"], "--gamma must be"),
     ]
     for args, message in cases:
         assert message in _one_error_line(run("train-victim", *args))

@@ -38,6 +38,13 @@ zoo_app = typer.Typer(no_args_is_help=True, help="List, verify and download the 
 app.add_typer(zoo_app, name="zoo")
 console = Console()
 err_console = Console(stderr=True)
+
+
+def say(text: str, *, err: bool = False) -> None:
+    """One line of plain text, never wrapped (a log line, a path): on stdout, or stderr with ``err``."""
+    (err_console if err else console).print(text, highlight=False, markup=False, soft_wrap=True)
+
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -178,7 +185,7 @@ def _write(path: Path, result: dict[str, Any]) -> None:
     from .io import atomic_write_json
 
     atomic_write_json(path, result)
-    console.print(f"wrote {path}")
+    say(f"wrote {path}")
 
 
 def _evaluate_adversary(
@@ -300,9 +307,9 @@ def attack(
         state: dict[str, Any] = {}
 
         def on_start(run: Any, c: AttackConfig, step: int) -> None:
-            err_console.print(f"run directory: {run.path}")
+            say(f"run directory: {run.path}", err=True)
             state["name"] = f"{c.method}/{c.schedule} vs {c.victim or c.task}"
-            err_console.print(f"training {state['name']}: {c.updates * c.steps_per_update:,} steps")
+            say(f"training {state['name']}: {c.updates * c.steps_per_update:,} steps", err=True)
             state["tid"] = bar.add_task("starting", total=c.updates * c.steps_per_update, completed=step)
             state["log"] = UpdateLog(c.updates * c.steps_per_update, step)  # the log lines' rate and ETA
 
@@ -329,7 +336,7 @@ def attack(
             f"{c['task']} · {result['victim']} · {c['method']}/{c['schedule']}{where}", result["results"], clean
         )
     )
-    console.print(f"run directory: {outcome.run_dir}")
+    say(f"run directory: {outcome.run_dir}")
 
 
 def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, options: dict[str, Any]) -> None:
@@ -347,9 +354,7 @@ def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, 
     chosen = check_portfolio(cfg, chosen)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     where = run_dir or Path("runs") / "attack" / f"{stamp}-{slug(cfg.task_name)}-{slug(cfg.victim or 'default')}-auto"
-    err_console.print(
-        f"--method auto: {' and '.join(chosen)}, {cfg.steps // len(chosen):,} steps each, in {where}", highlight=False
-    )
+    say(f"--method auto: {' and '.join(chosen)}, {cfg.steps // len(chosen):,} steps each, in {where}", err=True)
     show = _StudyProgress()
     try:
         result = attack_portfolio(cfg, where, attacks=chosen, progress=show)
@@ -363,7 +368,7 @@ def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, 
         fmt = (lambda x: f"{100 * x:.1f} %") if pct else (lambda x: f"{x:.1f}")
         table.add_row(r["attack"], f"{r['steps']:,}", fmt(r["value"]), fmt(r["clean"]), r["run_dir"])
     console.print(table)
-    console.print(f"strongest: {result.best['attack']} · {where / 'portfolio.json'}", highlight=False)
+    say(f"strongest: {result.best['attack']} · {where / 'portfolio.json'}")
 
 
 # every AttackConfig field is an option (nested PPO and bonus settings in their own help panels)
@@ -426,7 +431,7 @@ def render(
     finally:
         threat.close()
     write_video(out, frames, fps)
-    console.print(f"wrote {out}: {len(frames)} frames, {label}, " + ", ".join(f"{k} {v}" for k, v in info.items()))
+    say(f"wrote {out}: {len(frames)} frames, {label}, " + ", ".join(f"{k} {v}" for k, v in info.items()))
 
 
 @app.command()
@@ -558,8 +563,8 @@ def report(
     if reference is not None:
         console.print((out / "comparison.md").read_text(), highlight=False, markup=False)
     if rep.unfinished:
-        err_console.print(f"{len(rep.unfinished)} unfinished runs left out (listed in table.md)")
-    console.print(f"wrote {len(rep.files)} files to {out} (open {out / 'index.html'})")
+        say(f"{len(rep.unfinished)} unfinished runs left out (listed in table.md)", err=True)
+    say(f"wrote {len(rep.files)} files to {out} (open {out / 'index.html'})")
 
 
 @app.command()
@@ -579,7 +584,7 @@ def records(
 
     written = copy_records(paths, out, unfinished=unfinished)
     size = sum(f.stat().st_size for d in written for f in d.iterdir())
-    console.print(f"copied {len(written)} records ({size / 1e6:.1f} MB) into {out}")
+    say(f"copied {len(written)} records ({size / 1e6:.1f} MB) into {out}")
 
 
 @app.command()
@@ -617,7 +622,7 @@ def tasks(
     console.print("victims (--victim):", highlight=False)
     for i in infos:  # below the table, so that long specs wrap instead of being cut at 80 columns
         known = ", ".join(i.victims) or f"none here (train one: imap-rl train-victim --task {i.name})"
-        console.print(f"  {i.name}: {known}", highlight=False, markup=False)
+        say(f"  {i.name}: {known}")
 
 
 def train_victim(**options: Any) -> None:
@@ -638,16 +643,16 @@ def train_victim(**options: Any) -> None:
         last[0] = now
         rate = step / max(now - t0, 1e-9)
         ret = f"{mean_return:.0f}" if mean_return == mean_return else "–"
-        err_console.print(
+        say(
             f"train-victim {cfg.registry_name}: {step}/{total} steps · return {ret} · {rate:.0f} steps/s · "
             f"ETA {hms((total - step) / rate if rate > 0 else float('nan'))}",
-            highlight=False,
+            err=True,
         )
 
     card = run(cfg, progress, command=command_line())
     m = card.card["measured"]
     score = f"success {100 * m['success']:.1f} %" if "success" in m else f"return {m['return']:.1f}"
-    console.print(f"{card.spec}: {score} over {m['episodes']} episodes · card {card.folder / 'card.json'}")
+    say(f"{card.spec}: {score} over {m['episodes']} episodes · card {card.folder / 'card.json'}")
 
 
 app.command("train-victim")(user_errors(with_options(train_victim, dataclass_options(TrainVictimConfig))))

@@ -62,6 +62,8 @@ class TrainVictimConfig:
     """Training environments (SB3's DummyVecEnv)."""
     her: bool = False
     """Hindsight experience replay (SAC on goal-conditioned tasks only)."""
+    gamma: float | None = None
+    """Discount factor (default: SB3's 0.99; with --her 0.95, rl-zoo's FetchReach setting)."""
     name: str = ""
     """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
     eval_episodes: int = 200
@@ -83,6 +85,8 @@ class TrainVictimConfig:
         check_range("--envs", self.envs, 1, integer=True)
         check_range("--eval-episodes", self.eval_episodes, 1, integer=True)
         check_range("--checkpoint-every", self.checkpoint_every, 0, integer=True)
+        if self.gamma is not None:
+            check_range("--gamma", self.gamma, 0.0, 1.0, low_open=True)
         from .tasks import GoalTask
 
         if self.her and not isinstance(task, GoalTask):
@@ -96,6 +100,13 @@ class TrainVictimConfig:
         name = self.registry_name
         if not name or "/" in name or name.startswith(".") or any(c.isspace() for c in name):
             raise ImapError(f"--name must be a plain name (no '/', spaces or leading '.'), got {name!r}")
+
+    @property
+    def discount(self) -> float:
+        """The discount factor used: ``gamma``, else the algorithm's default (HER's: :data:`HER_SETTINGS`)."""
+        if self.gamma is not None:
+            return self.gamma
+        return float(HER_SETTINGS["gamma"]) if self.her else 0.99
 
     @property
     def registry_name(self) -> str:
@@ -134,10 +145,10 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             seed=cfg.seed,
             device="cpu",
             verbose=0,
-            **HER_SETTINGS,
+            **{**HER_SETTINGS, "gamma": cfg.discount},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
-    return algo("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0)
+    return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0)
 
 
 def make_training_env(cfg: TrainVictimConfig) -> Any:
@@ -150,9 +161,9 @@ def make_training_env(cfg: TrainVictimConfig) -> Any:
     task = get_task(cfg.task)
     if isinstance(task, GoalTask) and cfg.her:  # dict observations, the env's own sparse reward
         venv = make_vec_env(task.make_goal_env, n_envs=cfg.envs, seed=cfg.seed)
-        return VecNormalize(venv, gamma=HER_SETTINGS["gamma"], norm_reward=False)
+        return VecNormalize(venv, gamma=cfg.discount, norm_reward=False)
     # the env's own (dense) reward; a sparse task's goal lives in the threat, not in its env
-    return VecNormalize(make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=0.99)
+    return VecNormalize(make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=cfg.discount)
 
 
 PROGRESS = "progress.json"
@@ -264,6 +275,7 @@ def _train(
             "algo": cfg.algo,
             "steps": cfg.steps,
             "seed": cfg.seed,
+            "gamma": cfg.discount,
             "config": asdict(cfg),
             "command": command
             or f"imap-rl train-victim --task {cfg.task} --algo {cfg.algo} --steps {cfg.steps} --seed {cfg.seed}",
