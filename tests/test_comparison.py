@@ -54,6 +54,32 @@ def test_fractions_best_target_and_verdicts(tmp_path):
     assert "| zoo:X/hopper | 2,000,000 |" in md and "410 (41 %) · 500 (25 %)" in md and "not met" in md
 
 
+def test_a_success_reference_with_any_victim_meets_our_sparse_rows_only(tmp_path):
+    doc = ref_doc(
+        [
+            {"task": "sparse-hopper", "victim": "*", "attack": a, "mean": m, "std": 0.1}
+            for a, m in (("none", 0.95), ("sa-rl", 0.01), ("r", -0.03))
+        ]
+    )
+    p = tmp_path / "ref.json"
+    p.write_text(json.dumps({**doc, "metric": "success"}))
+    ref = load_reference(p)
+
+    def sparse(attack, values, steps=2_000_000, metric="success"):
+        return Row(
+            "sparse-hopper", "observation", 0.075, "linf", "zoo:PPO/hopper", attack, steps, metric, values, ["d"]
+        )
+
+    rows = [sparse("none", [1.0], None), sparse("sa-rl", [0.5, 0.6]), sparse("r", [0.1, 0.2])]
+    (ln,) = compare(rows, ref)["lines"]
+    assert ln["victim"] == "zoo:PPO/hopper" and ln["paper_clean"] == 0.95 and ln["best"] == "r"
+    assert ln["attacks"]["r"]["fraction"] == pytest.approx(0.15) and ln["imap_vs_sa_rl"] == "win"
+    md = render_markdown(compare(rows, ref))
+    assert "0.15 (15 %) · -0.03 (-3 %)" in md and "mean success rate" in md
+    # rows of another metric (a return) are never set beside it
+    assert compare([sparse(r.attack, r.values, r.steps, "return") for r in rows], ref)["lines"] == []
+
+
 @pytest.mark.parametrize(
     "text, message",
     [
@@ -65,6 +91,7 @@ def test_fractions_best_target_and_verdicts(tmp_path):
         (json.dumps(ref_doc([{"task": "hopper", "attack": "pc", "mean": 1}])), 'string "task", "victim"'),
         (json.dumps(ref_doc([{"task": "h", "victim": "v", "attack": "pc", "mean": 1}] * 2)), "repeats"),
         (json.dumps({**ref_doc(), "steps": -5}), "positive integer"),
+        (json.dumps({**ref_doc(), "metric": "reward"}), '"metric" must be one of return, success, asr'),
     ],
 )
 def test_bad_reference_files_are_one_clear_error(tmp_path, text, message):

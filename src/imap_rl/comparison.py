@@ -12,6 +12,10 @@ A reference file is JSON::
     {"format": "imap-rl/reference-table", "version": 1, "source": "who measured it, where",
      "steps": 5000000, "metric": "return",
      "rows": [{"task": "hopper", "victim": "zoo:PPO/hopper", "attack": "none", "mean": 3167, "std": 542}, ...]}
+
+``"metric"`` is what the numbers are (``return``, ``success``, ``asr``): only our rows of that metric are
+compared. A row's ``"victim": "*"`` stands for every victim of its task (the paper's own victims were never
+published; each of ours takes their place).
 """
 
 from __future__ import annotations
@@ -28,6 +32,10 @@ from .errors import ImapError
 #: IMAP's regularisers (an attack ``pc+br`` counts as IMAP-PC with BR).
 IMAP_METHODS = ("sc", "pc", "r", "d")
 BASELINES = ("none", "random")
+#: A reference row's victim that stands for every victim of its task (a paper's own, unpublished victims).
+ANY_VICTIM = "*"
+#: What a reference's metric is called in the comparison's text.
+_SCORE = {"return": "return", "success": "success rate", "asr": "ASR"}
 #: Means closer than this fraction of the victim's clean return are level (``tie``), intervals aside.
 TIE_FRACTION = 0.01
 
@@ -72,7 +80,10 @@ def load_reference(path: Path | str) -> Reference:
     steps = doc.get("steps")
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0):
         raise ImapError(f'{where}: "steps" must be a positive integer')
-    return Reference(str(doc.get("source", path.name)), steps, str(doc.get("metric", "return")), rows)
+    metric = doc.get("metric", "return")
+    if metric not in _SCORE:
+        raise ImapError(f'{where}: "metric" must be one of {", ".join(_SCORE)}, got {metric!r}')
+    return Reference(str(doc.get("source", path.name)), steps, metric, rows)
 
 
 def _method(attack: str) -> str:
@@ -88,9 +99,10 @@ def _fraction(value: float | None, clean: float | None) -> float | None:
 def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
     """The comparison of our report rows (:class:`imap_rl.report.Row`) with ``ref`` (JSON-ready)."""
     lines = []
+    rows = [r for r in rows if r.metric == ref.metric]  # a return is never set beside a success rate
     keys = sorted({(r.task, r.victim, r.steps) for r in rows if r.steps is not None})
     for task, victim, steps in keys:
-        paper = {a: v for (t, vic, a), v in ref.rows.items() if t == task and vic == victim}
+        paper = {a: v for (t, vic, a), v in ref.rows.items() if t == task and vic in (victim, ANY_VICTIM)}
         if not paper:
             continue
         ours = {r.attack: r for r in rows if r.task == task and r.victim == victim and r.steps in (steps, None)}
@@ -149,6 +161,7 @@ def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
         "format": "imap-rl/comparison",
         "version": 1,
         "source": ref.source,
+        "metric": ref.metric,
         "reference_steps": ref.steps,
         "lines": lines,
         "summary": {
@@ -159,8 +172,11 @@ def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
     }
 
 
-def _num(x: float | None) -> str:
-    return "–" if x is None else f"{x:.0f}"
+def _num(x: float | None, metric: str = "return") -> str:
+    """A return to the unit, a rate (success, ASR) to two decimals, as the paper prints them."""
+    if x is None:
+        return "–"
+    return f"{x:.0f}" if metric == "return" else f"{x:.2f}"
 
 
 def _pct(x: float | None) -> str:
@@ -177,9 +193,9 @@ def _columns(comp: dict[str, Any]) -> list[str]:
     return sorted({a for ln in comp["lines"] for a in ln["attacks"]}, key=attack_order)
 
 
-def _cell(c: dict[str, Any]) -> tuple[str, str]:
-    ours = "–" if c["mean"] is None else f"{_num(c['mean'])}{_pct(c['fraction'])}"
-    paper = "–" if c["paper_mean"] is None else f"{_num(c['paper_mean'])}{_pct(c['paper_fraction'])}"
+def _cell(c: dict[str, Any], metric: str) -> tuple[str, str]:
+    ours = "–" if c["mean"] is None else f"{_num(c['mean'], metric)}{_pct(c['fraction'])}"
+    paper = "–" if c["paper_mean"] is None else f"{_num(c['paper_mean'], metric)}{_pct(c['paper_fraction'])}"
     return ours, paper
 
 
@@ -190,16 +206,18 @@ def _best_text(ln: dict[str, Any]) -> str:
 
 def render_markdown(comp: dict[str, Any]) -> str:
     cols = _columns(comp)
+    metric = comp.get("metric", "return")
+    score = _SCORE.get(metric, metric)
     out = [
         "# Our table beside the reference",
         "",
         f"Reference: {comp['source']}",
         "",
-        "Each cell: ours · the reference's — the victim's mean return and, in brackets, its fraction of the",
-        "victim's clean (no-attack) return on that side. *best*: the strongest trained attack of the row",
+        f"Each cell: ours · the reference's — the victim's mean {score} and, in brackets, its fraction of the",
+        f"victim's clean (no-attack) {score} on that side. *best*: the strongest trained attack of the row",
         "(ours · the reference's); *target*: our best fraction at or below the reference's best; *IMAP vs SA-RL*:",
         "IMAP's strongest regulariser against SA-RL with our seed intervals (win: wholly below; tie: overlapping,",
-        "or means closer than 1 % of the clean return).",
+        f"or means closer than 1 % of the clean {score}).",
         "",
     ]
     for task in sorted({ln["task"] for ln in comp["lines"]}):
@@ -207,7 +225,7 @@ def render_markdown(comp: dict[str, Any]) -> str:
         out.append("| victim | budget | " + " | ".join(cols) + " | best | target | IMAP vs SA-RL |")
         out.append("|---" * (len(cols) + 5) + "|")
         for ln in (x for x in comp["lines"] if x["task"] == task):
-            cells = [" · ".join(_cell(ln["attacks"][c])) if c in ln["attacks"] else "–" for c in cols]
+            cells = [" · ".join(_cell(ln["attacks"][c], metric)) if c in ln["attacks"] else "–" for c in cols]
             best = _best_text(ln)
             target = {True: "met", False: "not met", None: "–"}[ln["target_met"]]
             imap = f"{ln['imap_vs_sa_rl'] or '–'} ({ln['imap_best']})" if ln["imap_best"] else "–"
@@ -229,6 +247,7 @@ def render_markdown(comp: dict[str, Any]) -> str:
 def render_html(comp: dict[str, Any]) -> str:
     """The comparison as an HTML section (for the report's index.html)."""
     cols = _columns(comp)
+    metric = comp.get("metric", "return")
     parts = [f"<h2>Beside the reference</h2><p>{html.escape(comp['source'])}</p>"]
     for task in sorted({ln["task"] for ln in comp["lines"]}):
         parts.append(
@@ -238,7 +257,9 @@ def render_html(comp: dict[str, Any]) -> str:
         )
         for ln in (x for x in comp["lines"] if x["task"] == task):
             tds = "".join(
-                f"<td>{html.escape(' · '.join(_cell(ln['attacks'][c])))}</td>" if c in ln["attacks"] else "<td>–</td>"
+                f"<td>{html.escape(' · '.join(_cell(ln['attacks'][c], metric)))}</td>"
+                if c in ln["attacks"]
+                else "<td>–</td>"
                 for c in cols
             )
             best = _best_text(ln)

@@ -62,7 +62,9 @@ class Run:
 
     @property
     def victim(self) -> str:
-        return self.config.get("victim") or f"default ({self.config['task']})"
+        """The victim spec; a run of a task's default victim names the spec its evaluation used."""
+        used = self.evaluation.get("config", {}).get("victim")
+        return self.config.get("victim") or used or f"default ({self.config['task']})"
 
     variant: str = ""
     """The settings in which this run differs from others of the report (beyond the row and column)."""
