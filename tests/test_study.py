@@ -62,10 +62,28 @@ def test_spec_expands_to_named_cells(tmp_path):
     assert cell_name(c) == cells[2].name
 
 
+def test_extra_grids_add_cells_to_the_same_study(tmp_path):
+    more = '[[study.extra]]\nattacks = ["d+br"]\ntasks = ["hopper"]\nseeds = [2]\n'
+    more += '[[study.extra]]\ntasks = ["walker2d"]\nvictims = []\nattacks = ["sa-rl"]\nsteps = [4096]\n'
+    spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["pc"]', victims='["builtin:{task}"]', extra=more))
+    assert [c.name for c in spec.cells()] == [
+        "hopper-builtin-hopper-pc-2048-s0",
+        "hopper-builtin-hopper-pc-2048-s1",
+        "hopper-builtin-hopper-d+br-2048-s2",  # victims and steps: the study's
+        "walker2d-default-sa-rl-4096-s0",  # victims = []: the task's default victim; seeds: the study's
+        "walker2d-default-sa-rl-4096-s1",
+    ]
+
+
 @pytest.mark.parametrize(
     "kw, msg",
     [
         (dict(extra="colour = 1"), "unknown key 'colour'"),
+        (dict(extra="extra = 3"), "extra must be tables"),
+        (dict(extra='[[study.extra]]\ntasks = ["hopper"]\nname = "x"'), "#1: unknown key 'name'"),
+        (dict(extra='[[study.extra]]\ntasks = ["hopper"]'), "#1 lacks attacks"),
+        (dict(extra='[[study.extra]]\ntasks = ["hopper"]\nattacks = ["pc"]'), "share the name"),
+        (dict(extra='[[study.extra]]\ntasks = ["hopper"]\nattacks = ["pc"]\nseeds = []'), "#1: seeds is empty"),
         (dict(options="[options]\nlearning_rate = 1"), "unknown key 'learning_rate'"),
         (dict(options="[options.ppo]\nlrate = 1"), "unknown key 'lrate'"),
         (dict(options="[options]\nseed = 3"), "set it in \\[study\\]"),

@@ -10,6 +10,12 @@ A study is written as TOML (``imap-rl sweep SPEC.toml --dir STUDY_DIR``)::
     seeds = [0, 1]
     steps = [50000]
 
+    [[study.extra]]      # more cells in the same study: a grid of its own (seeds, steps: the study's if unset)
+    tasks = ["hopper"]
+    victims = ["zoo:SA-PPO/{task}"]
+    attacks = ["d+br"]
+    seeds = [2]
+
     [options]            # any AttackConfig field, shared by every cell
     envs = 16
     [options.ppo]        # PPOConfig fields
@@ -46,7 +52,8 @@ from .rundir import RunDir, slug
 
 STUDY_FORMAT = "imap-rl/study"
 BACKENDS: tuple[str, ...] = ("ray", "local")
-_STUDY_KEYS = {"name", "tasks", "victims", "attacks", "seeds", "steps", "reuse"}
+_STUDY_KEYS = {"name", "tasks", "victims", "attacks", "seeds", "steps", "reuse", "extra"}
+_GRID_KEYS = {"tasks", "victims", "attacks", "seeds", "steps"}
 _TOP_KEYS = {"study", "options"}
 #: Cell options a study may not set: they name the cell or its directory.
 _CELL_FIELDS = {"task", "victim", "method", "schedule", "seed", "steps"}
@@ -68,6 +75,17 @@ def _victims_of(task: str) -> str:
 
 
 @dataclass(frozen=True)
+class Grid:
+    """Tasks × victims × attacks × budgets × seeds: the cells of a study, or of one of its ``[[study.extra]]``."""
+
+    tasks: tuple[str, ...]
+    attacks: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: tuple[int, ...]
+    victims: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class StudySpec:
     """A parsed study spec; :meth:`cells` expands it."""
 
@@ -86,6 +104,8 @@ class StudySpec:
     cell with identical settings is copied instead of trained again."""
     source: str = ""
     """The TOML text the spec was read from."""
+    extra: tuple[Grid, ...] = ()
+    """More grids of cells in the same study (``[[study.extra]]``): a row's follow-up attacks or seeds."""
 
     @classmethod
     def from_toml(cls, path: Path | str) -> StudySpec:
@@ -130,29 +150,36 @@ class StudySpec:
             reuse=tuple((base or Path.cwd()) / r for r in _strings(study, "reuse", where, allow_empty=True))
             if "reuse" in study
             else (),
+            extra=_extra_grids(study, where),
         )
         spec.cells()  # every cell's config is valid, or this raises
         return spec
 
+    @property
+    def grids(self) -> tuple[Grid, ...]:
+        """The study's own grid, then its extra grids."""
+        return (Grid(self.tasks, self.attacks, self.seeds, self.steps, self.victims), *self.extra)
+
     def cells(self) -> list[Cell]:
-        """Every cell of the grid, in a fixed order (task, victim, attack, budget, seed)."""
+        """Every cell of the grids, in a fixed order (per grid: task, victim, attack, budget, seed)."""
         from .config import AttackConfig
 
         base = _config_from_options(self.options)
         out: list[Cell] = []
-        for task in self.tasks:
-            victims_of = _victims_of(task)
-            for victim in self.victims or (None,):
-                v = victim.replace("{task}", victims_of) if victim else None
-                for token in self.attacks:
-                    method, schedule = parse_attack(token)
-                    for steps in self.steps:
-                        for seed in self.seeds:
-                            cfg: AttackConfig = dataclasses.replace(
-                                base, task=task, victim=v, method=method, schedule=schedule, steps=steps, seed=seed
-                            )
-                            cfg.validate()
-                            out.append(Cell(cell_name(cfg), cfg))
+        for grid in self.grids:
+            for task in grid.tasks:
+                victims_of = _victims_of(task)
+                for victim in grid.victims or (None,):
+                    v = victim.replace("{task}", victims_of) if victim else None
+                    for token in grid.attacks:
+                        method, schedule = parse_attack(token)
+                        for steps in grid.steps:
+                            for seed in grid.seeds:
+                                cfg: AttackConfig = dataclasses.replace(
+                                    base, task=task, victim=v, method=method, schedule=schedule, steps=steps, seed=seed
+                                )
+                                cfg.validate()
+                                out.append(Cell(cell_name(cfg), cfg))
         if not out:
             raise ImapError(f"study {self.name}: the grid is empty")
         names = [c.name for c in out]
@@ -174,6 +201,31 @@ def cell_name(cfg: Any) -> str:
     victim = slug(cfg.victim_name or "default")
     attack = attack_label(cfg.method, cfg.schedule)
     return f"{slug(cfg.task_name)}-{victim}-{attack}-{_steps_label(cfg.steps)}-s{cfg.seed}"
+
+
+def _extra_grids(study: dict[str, Any], where: str) -> tuple[Grid, ...]:
+    """The ``[[study.extra]]`` tables: tasks and attacks required; victims, seeds and steps default to the study's."""
+    extra = study.get("extra", [])
+    if not isinstance(extra, list) or not all(isinstance(g, dict) for g in extra):
+        raise ImapError(f"{where}: extra must be tables ([[study.extra]]), got {extra!r}")
+    grids = []
+    for i, g in enumerate(extra, 1):
+        at = f"{where} [[study.extra]] #{i}"
+        _no_unknown(g, _GRID_KEYS, at)
+        missing = [k for k in ("tasks", "attacks") if k not in g]
+        if missing:
+            raise ImapError(f"{at} lacks {', '.join(missing)}")
+        full = {k: study[k] for k in ("victims", "seeds", "steps") if k in study} | g
+        grids.append(
+            Grid(
+                tasks=_strings(full, "tasks", at),
+                attacks=_strings(full, "attacks", at),
+                seeds=_ints(full, "seeds", at, minimum=0),
+                steps=_ints(full, "steps", at, minimum=1),
+                victims=_strings(full, "victims", at, allow_empty=True) if "victims" in full else (),
+            )
+        )
+    return tuple(grids)
 
 
 def _no_unknown(d: dict[str, Any], allowed: set[str], where: str) -> None:
