@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -450,3 +451,12 @@ def test_an_unfinished_cell_moves_to_another_machine_and_resumes_there(tiny_stud
     # once finished, its record replaces the checkpoint in the records folder
     copy_records([tmp_path / "study"], records, unfinished=True)
     assert (records / cell.name / "evaluation.json").exists() and not (records / cell.name / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("name", ["dense-zoo", "sparse", "smoke", "ysnp", "walker-methods", "pc-5m"])
+def test_the_committed_study_specs_expand(name):
+    spec = StudySpec.from_toml(Path(__file__).parent.parent / "experiments" / f"{name}.toml")
+    cells = spec.cells()
+    assert cells and all(c.name == cell_name(c.config) for c in cells)
+    if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
+        assert len(cells) == 136 and sum("+br" in c.name for c in cells) == 8
