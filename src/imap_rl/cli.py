@@ -642,7 +642,8 @@ def train_victim(**options: Any) -> None:
             return
         last[0] = now
         rate = step / max(now - t0, 1e-9)
-        ret = f"{mean_return:.0f}" if mean_return == mean_return else "–"
+        digits = 0 if abs(mean_return) >= 100 else 2  # a sparse return (0 or 1 per episode) keeps its fraction
+        ret = f"{mean_return:.{digits}f}" if mean_return == mean_return else "–"
         say(
             f"train-victim {cfg.registry_name}: {step}/{total} steps · return {ret} · {rate:.0f} steps/s · "
             f"ETA {hms((total - step) / rate if rate > 0 else float('nan'))}",
