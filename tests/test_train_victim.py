@@ -40,7 +40,10 @@ def _one_error_line(result):
 def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, algo):
     import stable_baselines3 as sb3
 
-    result = run("train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4")
+    net = ["--net", "32,16"] if algo == "sac" else []  # any layer sizes load as a victim
+    result = run(
+        "train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4", *net
+    )
     assert result.exit_code == 0, result.output
     progress = [ln for ln in result.output.splitlines() if ln.startswith(f"train-victim sparse-hopper-{algo}-s0:")]
     assert progress and all("ETA" in ln for ln in progress), result.output  # each progress line whole, unwrapped
@@ -52,6 +55,7 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     assert {"stable_baselines3", "torch", "mujoco", "gymnasium"} <= set(card["versions"])
     assert set(card["sha256"]) == {"model.zip", "vecnormalize.pkl"}
     assert card["config"]["gamma"] is None and card["gamma"] == 0.99
+    assert card["config"]["net"] == ("32,16" if algo == "sac" else "")
     assert not list(registry.glob(".*.partial"))  # no staging folder left
     # the sparse task's victim serves the dense task too, and acts as SB3's predict does
     victim = load_victim(f"trained:sparse-hopper-{algo}-s0", get_task("hopper"))
@@ -74,6 +78,8 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--name", "../x"], "--name must be a plain name"),
         (["--gamma", "0"], "--gamma must be"),
         (["--gamma", "1.5"], "--gamma must be"),
+        (["--net", "256,x"], "--net must be comma-separated positive layer sizes"),
+        (["--net", "0"], "--net must be comma-separated positive layer sizes"),
     ]
     for args, message in cases:
         assert message in _one_error_line(run("train-victim", *args))

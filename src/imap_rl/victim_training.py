@@ -64,6 +64,9 @@ class TrainVictimConfig:
     """Hindsight experience replay (SAC on goal-conditioned tasks only)."""
     gamma: float | None = None
     """Discount factor (default: SB3's 0.99; with --her 0.95, rl-zoo's FetchReach setting)."""
+    net: str = ""
+    """Hidden layer sizes of the policy and value networks, comma-separated, e.g. 256,256 (default: SB3's; with
+    --her 64,64, rl-zoo's FetchReach setting)."""
     name: str = ""
     """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
     eval_episodes: int = 200
@@ -87,6 +90,7 @@ class TrainVictimConfig:
         check_range("--checkpoint-every", self.checkpoint_every, 0, integer=True)
         if self.gamma is not None:
             check_range("--gamma", self.gamma, 0.0, 1.0, low_open=True)
+        self.hidden_sizes  # noqa: B018 — raises on a malformed --net
         from .tasks import GoalTask
 
         if self.her and not isinstance(task, GoalTask):
@@ -107,6 +111,19 @@ class TrainVictimConfig:
         if self.gamma is not None:
             return self.gamma
         return float(HER_SETTINGS["gamma"]) if self.her else 0.99
+
+    @property
+    def hidden_sizes(self) -> list[int] | None:
+        """``net`` as layer sizes (None: the algorithm's default)."""
+        if not self.net:
+            return None
+        try:
+            sizes = [int(x) for x in self.net.split(",")]
+        except ValueError:
+            sizes = []
+        if not sizes or any(n < 1 for n in sizes):
+            raise ImapError(f"--net must be comma-separated positive layer sizes, e.g. 256,256; got {self.net!r}")
+        return sizes
 
     @property
     def registry_name(self) -> str:
@@ -137,6 +154,10 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
     import stable_baselines3 as sb3
 
     if cfg.her:
+        policy_kwargs = {
+            **HER_SETTINGS["policy_kwargs"],
+            **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
+        }
         return sb3.SAC(
             "MultiInputPolicy",
             venv,
@@ -145,10 +166,11 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             seed=cfg.seed,
             device="cpu",
             verbose=0,
-            **{**HER_SETTINGS, "gamma": cfg.discount},
+            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
-    return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0)
+    extra = {"policy_kwargs": {"net_arch": cfg.hidden_sizes}} if cfg.hidden_sizes else {}
+    return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0, **extra)
 
 
 def make_training_env(cfg: TrainVictimConfig) -> Any:
