@@ -41,8 +41,10 @@ err_console = Console(stderr=True)
 
 
 def say(text: str, *, err: bool = False) -> None:
-    """One line of plain text, never wrapped (a log line, a path): on stdout, or stderr with ``err``."""
-    (err_console if err else console).print(text, highlight=False, markup=False, soft_wrap=True)
+    """One line of plain text (a log line, a path) on stdout, or stderr with ``err``: folded to a terminal's
+    width, whole in a log or a pipe."""
+    out = err_console if err else console
+    out.print(text, highlight=False, markup=False, soft_wrap=not out.is_terminal)
 
 
 F = TypeVar("F", bound=Callable[..., Any])
