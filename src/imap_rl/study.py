@@ -138,13 +138,14 @@ class StudySpec:
         name = study["name"]
         if not isinstance(name, str) or not name or slug(name) != name:
             raise ImapError(f"{where}: study name must be a non-empty file-name-safe string, got {name!r}")
+        grid = _grid(study, where)
         spec = cls(
             name=name,
-            tasks=_strings(study, "tasks", where),
-            attacks=_strings(study, "attacks", where),
-            seeds=_ints(study, "seeds", where, minimum=0),
-            steps=_ints(study, "steps", where, minimum=1),
-            victims=_strings(study, "victims", where, allow_empty=True) if "victims" in study else (),
+            tasks=grid.tasks,
+            attacks=grid.attacks,
+            seeds=grid.seeds,
+            steps=grid.steps,
+            victims=grid.victims,
             options=options,
             source=text,
             reuse=tuple((base or Path.cwd()) / r for r in _strings(study, "reuse", where, allow_empty=True))
@@ -215,17 +216,19 @@ def _extra_grids(study: dict[str, Any], where: str) -> tuple[Grid, ...]:
         missing = [k for k in ("tasks", "attacks") if k not in g]
         if missing:
             raise ImapError(f"{at} lacks {', '.join(missing)}")
-        full = {k: study[k] for k in ("victims", "seeds", "steps") if k in study} | g
-        grids.append(
-            Grid(
-                tasks=_strings(full, "tasks", at),
-                attacks=_strings(full, "attacks", at),
-                seeds=_ints(full, "seeds", at, minimum=0),
-                steps=_ints(full, "steps", at, minimum=1),
-                victims=_strings(full, "victims", at, allow_empty=True) if "victims" in full else (),
-            )
-        )
+        grids.append(_grid({k: study[k] for k in ("victims", "seeds", "steps") if k in study} | g, at))
     return tuple(grids)
+
+
+def _grid(d: dict[str, Any], where: str) -> Grid:
+    """The grid a table names (the study's own, or one of its extras with the study's defaults filled in)."""
+    return Grid(
+        tasks=_strings(d, "tasks", where),
+        attacks=_strings(d, "attacks", where),
+        seeds=_ints(d, "seeds", where, minimum=0),
+        steps=_ints(d, "steps", where, minimum=1),
+        victims=_strings(d, "victims", where, allow_empty=True) if "victims" in d else (),
+    )
 
 
 def _no_unknown(d: dict[str, Any], allowed: set[str], where: str) -> None:
