@@ -40,7 +40,8 @@ def _one_error_line(result):
 def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, algo):
     import stable_baselines3 as sb3
 
-    net = ["--net", "32,16"] if algo == "sac" else []  # any layer sizes load as a victim
+    # any layer sizes load as a victim; --critics and --lr reach SB3
+    net = ["--net", "32,16", "--critics", "3", "--lr", "5e-4"] if algo == "sac" else []
     result = run(
         "train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4", *net
     )
@@ -60,6 +61,9 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     # the sparse task's victim serves the dense task too, and acts as SB3's predict does
     victim = load_victim(f"trained:sparse-hopper-{algo}-s0", get_task("hopper"))
     model = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo].load(folder / "model.zip", device="cpu")
+    assert model.learning_rate == (5e-4 if algo == "sac" else 3e-4)
+    if algo == "sac":
+        assert model.policy.critic.n_critics == 3 and card["config"]["critics"] == 3
     obs = np.random.default_rng(0).normal(size=(5, 11))
     nobs = victim.normalize(obs)
     want, _ = model.predict(nobs, deterministic=True)
@@ -80,6 +84,9 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--gamma", "1.5"], "--gamma must be"),
         (["--net", "256,x"], "--net must be comma-separated positive layer sizes"),
         (["--net", "0"], "--net must be comma-separated positive layer sizes"),
+        (["--critics", "2"], "--critics sets SAC's Q-networks: add --algo sac"),
+        (["--algo", "sac", "--critics", "-1"], "--critics must be"),
+        (["--lr", "-1e-3"], "--lr must be"),
     ]
     for args, message in cases:
         assert message in _one_error_line(run("train-victim", *args))

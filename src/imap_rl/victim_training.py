@@ -67,6 +67,10 @@ class TrainVictimConfig:
     net: str = ""
     """Hidden layer sizes of the policy and value networks, comma-separated, e.g. 256,256 (default: SB3's; with
     --her 64,64, rl-zoo's FetchReach setting)."""
+    critics: int = 0
+    """SAC's Q-networks (0: SB3's 2, double Q; with --her 1, rl-zoo's FetchReach setting)."""
+    lr: float = 0.0
+    """Learning rate (0: SB3's 3e-4; with --her 1e-3, rl-zoo's FetchReach setting)."""
     name: str = ""
     """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
     eval_episodes: int = 200
@@ -90,6 +94,10 @@ class TrainVictimConfig:
         check_range("--checkpoint-every", self.checkpoint_every, 0, integer=True)
         if self.gamma is not None:
             check_range("--gamma", self.gamma, 0.0, 1.0, low_open=True)
+        check_range("--critics", self.critics, 0, integer=True)
+        check_range("--lr", self.lr, 0.0)
+        if self.critics and self.algo != "sac":
+            raise ImapError("--critics sets SAC's Q-networks: add --algo sac")
         self.hidden_sizes  # noqa: B018 — raises on a malformed --net
         from .tasks import GoalTask
 
@@ -153,10 +161,12 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
     """The SB3 model ``train-victim`` trains (also what the throughput benchmark compares with)."""
     import stable_baselines3 as sb3
 
+    lr = {"learning_rate": cfg.lr} if cfg.lr else {}
     if cfg.her:
         policy_kwargs = {
             **HER_SETTINGS["policy_kwargs"],
             **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
+            **({"n_critics": cfg.critics} if cfg.critics else {}),
         }
         return sb3.SAC(
             "MultiInputPolicy",
@@ -166,10 +176,14 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             seed=cfg.seed,
             device="cpu",
             verbose=0,
-            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs},
+            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
-    extra = {"policy_kwargs": {"net_arch": cfg.hidden_sizes}} if cfg.hidden_sizes else {}
+    policy = {
+        **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
+        **({"n_critics": cfg.critics} if cfg.critics else {}),
+    }
+    extra = {**lr, **({"policy_kwargs": policy} if policy else {})}
     return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0, **extra)
 
 
