@@ -87,6 +87,7 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--critics", "2"], "--critics sets SAC's Q-networks: add --algo sac"),
         (["--algo", "sac", "--critics", "-1"], "--critics must be"),
         (["--lr", "-1e-3"], "--lr must be"),
+        (["--torch-threads", "0"], "--torch-threads must be"),
     ]
     for args, message in cases:
         assert message in _one_error_line(run("train-victim", *args))
@@ -130,7 +131,7 @@ def test_a_killed_training_resumes_from_its_checkpoint(registry):
     model.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
     assert "does not match" in _one_error_line(run(*args))
     model.write_bytes(data)
-    result = run(*args)
+    result = run(*args, "--torch-threads", "2")  # how it runs may change on resume; what it trains may not
     assert result.exit_code == 0, result.output
     card = json.loads((registry / "k" / "card.json").read_text())
     assert card["steps"] == 6144 and not (registry / ".k.partial").exists()

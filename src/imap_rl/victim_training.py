@@ -77,6 +77,9 @@ class TrainVictimConfig:
     """Deterministic no-attack episodes measured for the card."""
     checkpoint_every: int = 100_000
     """Steps between checkpoints of the training (0: none); the same command again resumes from the last."""
+    torch_threads: int = 1
+    """Torch intra-op threads. 1 is fastest here: beside a busy core, 2 threads made one SAC-sized update
+    (256x256, batch 256) take 83 ms instead of 4 ms. Not a setting of the victim: a resume may change it."""
 
     def validate(self) -> None:
         from .tasks import resolve_task
@@ -92,6 +95,7 @@ class TrainVictimConfig:
         check_range("--envs", self.envs, 1, integer=True)
         check_range("--eval-episodes", self.eval_episodes, 1, integer=True)
         check_range("--checkpoint-every", self.checkpoint_every, 0, integer=True)
+        check_range("--torch-threads", self.torch_threads, 1, integer=True)
         if self.gamma is not None:
             check_range("--gamma", self.gamma, 0.0, 1.0, low_open=True)
         check_range("--critics", self.critics, 0, integer=True)
@@ -260,11 +264,14 @@ def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, com
 def _train(
     cfg: TrainVictimConfig, progress: ProgressFn | None, command: str | None, root: Path, final: Path
 ) -> VictimCard:
+    import torch
+
     from .evaluate import EvaluateConfig, evaluate, versions
 
     name = cfg.registry_name
     staging = root / f".{name}.partial"
     previous = _read_progress(staging, cfg)  # refuses a partial training with other settings
+    torch.set_num_threads(cfg.torch_threads)
     if previous is None:
         shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True, exist_ok=True)
@@ -360,6 +367,14 @@ def _save_checkpoint(cfg: TrainVictimConfig, staging: Path, model: Any, seconds:
             old.unlink(missing_ok=True)
 
 
+RUN_ONLY = ("torch_threads",)
+"""Fields of :class:`TrainVictimConfig` that shape how a training runs, not what it trains: a resume may differ."""
+
+
+def _settings(config: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if k not in RUN_ONLY}
+
+
 def _read_progress(staging: Path, cfg: TrainVictimConfig) -> dict[str, Any] | None:
     """The last checkpoint of a partial training of ``cfg`` (None: none to resume); other settings are refused."""
     path = staging / PROGRESS
@@ -367,7 +382,7 @@ def _read_progress(staging: Path, cfg: TrainVictimConfig) -> dict[str, Any] | No
         return None
     try:
         record = json.loads(path.read_text())
-        same = record["config"] == asdict(cfg)
+        same = _settings(record["config"]) == _settings(asdict(cfg))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ImapError(f"{path} is unreadable ({exc}); remove {staging} to start afresh") from None
     if not same:
