@@ -78,8 +78,8 @@ class TrainVictimConfig:
     checkpoint_every: int = 100_000
     """Steps between checkpoints of the training (0: none); the same command again resumes from the last."""
     torch_threads: int = 1
-    """Torch intra-op threads. 1 is fastest here: beside a busy core, 2 threads made one SAC-sized update
-    (256x256, batch 256) take 83 ms instead of 4 ms. Not a setting of the victim: a resume may change it."""
+    """Torch intra-op threads. 1 is fastest here: beside busy cores SB3's SAC trained 8-10x faster with 1 than
+    with torch's default 2 (docs/performance.md). Not a setting of the victim: a resume may change it."""
 
     def validate(self) -> None:
         from .tasks import resolve_task
