@@ -37,6 +37,22 @@ def test_the_victim_reads_the_dict_observation_as_one_vector_in_key_order(name):
     dict_env.close()
 
 
+def test_her_trains_on_a_maze_whose_episode_goes_on_at_the_goal_while_the_task_ends_there():
+    task = get_task("point-umaze")
+    envs = {"task": task.make_goal_env(), "her": task.make_her_env()}
+    ends = {}
+    for kind, env in envs.items():
+        env.reset(seed=0)
+        base = env.unwrapped
+        base.goal = base.data.qpos[:2].copy()  # the point stands on its goal
+        _, reward, terminated, truncated, info = env.step(np.zeros(task.act_dim, np.float32))
+        assert reward == 1.0 and info["success"] and not truncated
+        ends[kind] = terminated
+        env.close()
+    assert ends == {"task": True, "her": False}
+    assert get_task("fetch-reach").her_env_kwargs == {}  # Fetch never ends an episode at its goal
+
+
 def test_fetch_reach_builds_under_this_mujoco_and_its_shipped_victim_succeeds():
     import mujoco
 

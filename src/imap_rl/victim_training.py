@@ -200,7 +200,7 @@ def make_training_env(cfg: TrainVictimConfig) -> Any:
 
     task = get_task(cfg.task)
     if isinstance(task, GoalTask) and cfg.her:  # dict observations, the env's own sparse reward
-        venv = make_vec_env(task.make_goal_env, n_envs=cfg.envs, seed=cfg.seed)
+        venv = make_vec_env(task.make_her_env, n_envs=cfg.envs, seed=cfg.seed)
         return VecNormalize(venv, gamma=cfg.discount, norm_reward=False)
     # the env's own (dense) reward; a sparse task's goal lives in the threat, not in its env
     return VecNormalize(make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=cfg.discount)

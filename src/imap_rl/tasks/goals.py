@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import types
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -89,18 +89,35 @@ class FlatGoalObservation(gym.Wrapper):
 class GoalTask(Task):
     """A goal-conditioned Gymnasium-Robotics task (see the module doc)."""
 
+    her_env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """What the environment HER trains on changes from the task's (the mazes: ``continuing_task=True``)."""
+
     def make_env(self, render_mode: str | None = None) -> gym.Env:
         return FlatGoalObservation(self.make_goal_env(render_mode))
 
-    def make_goal_env(self, render_mode: str | None = None) -> gym.Env:
-        """The environment with its dict observations (what HER trains on)."""
+    def make_goal_env(self, render_mode: str | None = None, **overrides: Any) -> gym.Env:
+        """The environment with its dict observations; ``overrides`` replace the task's env kwargs."""
         _register_robotics()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             env = gym.make(
-                self.env_id, render_mode=render_mode, max_episode_steps=self.max_episode_steps, **self.env_kwargs
+                self.env_id,
+                render_mode=render_mode,
+                max_episode_steps=self.max_episode_steps,
+                **{**self.env_kwargs, **overrides},
             )
         return env
+
+    def make_her_env(self) -> gym.Env:
+        """The environment HER trains a victim on: the task's, except that a maze episode does not end at the
+        goal (``continuing_task=True``; the goal stays put and every step on it earns 1) and runs to the time
+        limit. HER relabels a stored transition with a goal reached later in its episode and keeps the
+        episode's ``done``; when reaching the real goal ends the episode its value is 1, while a relabelled
+        goal reached mid-episode is bootstrapped past, so the same state and goal get targets near 1 from one
+        and up to 1/(1 − γ) from the other. In the continuing form both are bootstrapped alike, as in
+        FetchReach, whose environment never ends an episode. The victim is then scored on the task itself,
+        where reaching the goal ends the episode."""
+        return self.make_goal_env(**self.her_env_kwargs)
 
     @staticmethod
     def forward_velocity(info: dict[str, Any]) -> float:
@@ -190,7 +207,14 @@ SUCCESS = Goal("success", 1.0)
 
 
 def _goal_task(
-    name: str, env_id: str, obs_dim: int, act_dim: int, horizon: int, victim: str = "", **env_kwargs: Any
+    name: str,
+    env_id: str,
+    obs_dim: int,
+    act_dim: int,
+    horizon: int,
+    victim: str = "",
+    her_env_kwargs: dict[str, Any] | None = None,
+    **env_kwargs: Any,
 ) -> GoalTask:
     return GoalTask(
         name,
@@ -204,16 +228,21 @@ def _goal_task(
         max_episode_steps=horizon,
         default_victim=victim,
         goal=SUCCESS,
+        her_env_kwargs=her_env_kwargs or {},
     )
+
+
+#: A maze episode ends at the goal in the task; HER trains on the continuing form (:meth:`GoalTask.make_her_env`).
+_MAZE = {"continuing_task": False, "her_env_kwargs": {"continuing_task": True}}
 
 
 GOAL_TASKS: dict[str, GoalTask] = {
     t.name: t
     for t in [
-        _goal_task("point-umaze", "PointMaze_UMaze-v3", 8, 2, 300, continuing_task=False),
-        _goal_task("point-medium", "PointMaze_Medium-v3", 8, 2, 600, continuing_task=False),
-        _goal_task("ant-umaze", "AntMaze_UMaze-v5", 109, 8, 700, continuing_task=False),
-        _goal_task("ant-4rooms", "AntMaze_UMaze-v5", 109, 8, 1000, continuing_task=False, maze_map=FOUR_ROOMS),
+        _goal_task("point-umaze", "PointMaze_UMaze-v3", 8, 2, 300, **_MAZE),
+        _goal_task("point-medium", "PointMaze_Medium-v3", 8, 2, 600, **_MAZE),
+        _goal_task("ant-umaze", "AntMaze_UMaze-v5", 109, 8, 700, **_MAZE),
+        _goal_task("ant-4rooms", "AntMaze_UMaze-v5", 109, 8, 1000, maze_map=FOUR_ROOMS, **_MAZE),
         _goal_task("fetch-reach", "imap-rl/FetchReach-v4", 16, 4, 50, victim="trained:fetch-reach-sac-her"),
     ]
 }
