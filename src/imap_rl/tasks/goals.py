@@ -233,7 +233,7 @@ def _goal_task(
 
 
 #: A maze episode ends at the goal in the task; HER trains on the continuing form (:meth:`GoalTask.make_her_env`).
-_MAZE = {"continuing_task": False, "her_env_kwargs": {"continuing_task": True}}
+_MAZE: dict[str, Any] = {"continuing_task": False, "her_env_kwargs": {"continuing_task": True}}
 
 
 GOAL_TASKS: dict[str, GoalTask] = {
