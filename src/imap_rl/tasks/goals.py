@@ -9,6 +9,8 @@ space: the goal the victim is told as well as its own state. The adversary sees 
 An episode ends when the environment reports success (``info["success"]``, Fetch: ``info["is_success"]``;
 the mazes run with ``continuing_task=False``) or at the time limit; the victim is scored by its success
 rate and the adversary's black-box reward is ``1 − success`` per step, as on the sparse locomotion tasks.
+A maze victim is trained by HER on the maze's continuing form, where the goal does not end the episode
+(:meth:`GoalTask.make_her_env` says why).
 
 Gymnasium-Robotics 1.4.2 cannot build the Fetch environments with ``mujoco`` ≥ 4: its
 ``set_joint_qpos`` compares ``model.jnt_type`` (a numpy integer) with ``mujoco.mjtJoint`` members by
