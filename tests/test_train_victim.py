@@ -57,6 +57,8 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     assert set(card["sha256"]) == {"model.zip", "vecnormalize.pkl"}
     assert card["config"]["gamma"] is None and card["gamma"] == 0.99
     assert card["config"]["net"] == ("32,16" if algo == "sac" else "")
+    # the dense task's env, under the sparse task's 500-step limit
+    assert card["training_env"] == {"id": "Hopper-v4", "kwargs": {}, "max_episode_steps": 500}
     assert not list(registry.glob(".*.partial"))  # no staging folder left
     # the sparse task's victim serves the dense task too, and acts as SB3's predict does
     victim = load_victim(f"trained:sparse-hopper-{algo}-s0", get_task("hopper"))

@@ -320,6 +320,7 @@ def _train(
             "seed": cfg.seed,
             "gamma": cfg.discount,
             "config": asdict(cfg),
+            "training_env": _training_env(cfg),
             "command": command
             or f"imap-rl train-victim --task {cfg.task} --algo {cfg.algo} --steps {cfg.steps} --seed {cfg.seed}",
             "training_seconds": wall,
@@ -415,6 +416,16 @@ def _victim_task(task: str) -> str:
     from .tasks import get_task
 
     return get_task(task).victims_of
+
+
+def _training_env(cfg: TrainVictimConfig) -> dict[str, Any]:
+    """The environment the victim was trained on, for its card: id, kwargs and time limit (a maze under HER
+    trains on its continuing form, :meth:`GoalTask.make_her_env`)."""
+    from .tasks import GoalTask, get_task
+
+    task = get_task(cfg.task)
+    her = task.her_env_kwargs if isinstance(task, GoalTask) and cfg.her else {}
+    return {"id": task.env_id, "kwargs": {**task.env_kwargs, **her}, "max_episode_steps": task.max_episode_steps}
 
 
 def _training_versions() -> dict[str, str]:
