@@ -72,6 +72,14 @@ def test_fetch_reach_builds_under_this_mujoco_and_its_shipped_victim_succeeds():
     assert s["success"] >= 0.9 and s["mean_length"] < 50, s  # measured: 200 of 200 episodes
 
 
+def test_the_shipped_point_maze_victim_goes_round_the_wall():
+    # start and goal drawn anew each episode; measured: 200 of 200 episodes (docs/victims.md)
+    result = evaluate(EvaluateConfig(task="point-umaze", episodes=32, attacks=("none",)))
+    s = result["results"]["none"]["summary"]
+    assert result["victim"].startswith("trained:point-umaze-sac-her")
+    assert s["success"] >= 0.9 and s["mean_length"] < 300, s
+
+
 def test_a_plain_observation_victim_is_refused_on_a_goal_task():
     with pytest.raises(ImapError, match="goal-conditioned: its victims read achieved_goal, desired_goal"):
         load_victim("builtin:hopper", get_task("fetch-reach"))

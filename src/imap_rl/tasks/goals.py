@@ -241,7 +241,7 @@ _MAZE: dict[str, Any] = {"continuing_task": False, "her_env_kwargs": {"continuin
 GOAL_TASKS: dict[str, GoalTask] = {
     t.name: t
     for t in [
-        _goal_task("point-umaze", "PointMaze_UMaze-v3", 8, 2, 300, **_MAZE),
+        _goal_task("point-umaze", "PointMaze_UMaze-v3", 8, 2, 300, victim="trained:point-umaze-sac-her", **_MAZE),
         _goal_task("point-medium", "PointMaze_Medium-v3", 8, 2, 600, **_MAZE),
         _goal_task("ant-umaze", "AntMaze_UMaze-v5", 109, 8, 700, **_MAZE),
         _goal_task("ant-4rooms", "AntMaze_UMaze-v5", 109, 8, 1000, maze_map=FOUR_ROOMS, **_MAZE),
