@@ -6,14 +6,12 @@ study in the run directory (``RUN_DIR/runs/<cell>``, resumable like any study: t
 continues), evaluates each, and names the strongest — the lowest victim return (sparse tasks: success;
 games: the highest ASR). ``RUN_DIR/portfolio.json`` records the ranking; ``imap-rl report RUN_DIR`` draws it.
 
-Why these attacks: on the dense zoo table (``docs/results.md``, "Dense zoo") no regulariser is the
-strongest on every row, but IMAP-PC is the one that is never far behind: of the six Hopper and Walker2d
-rows it is the strongest on ATLA-PPO Hopper, level on PPO and SA-PPO Hopper and PPO Walker2d, 10 % above
-IMAP-SC on ATLA-PPO Walker2d and 19 % above IMAP-D on SA-PPO Walker2d, while each other regulariser
-misses badly somewhere (IMAP-R on SA-PPO Hopper and Walker2d). SA-RL is level with IMAP-PC on most rows
-and fails on other victims (PPO Walker2d: SA-RL 56 %, IMAP-PC 14 % of the clean return), so the pair
-covers more victims than either alone. In games IMAP-PC+BR learns first and AP-MARL ends ahead at 20M
-(``docs/results.md``, "YouShallNotPass"), so both are run.
+Why these attacks: on the robust zoo table (``docs/results.md``, "The robust zoo", "Which attack to try first")
+no regulariser is the strongest on every row; IMAP-PC is the one whose shortfall from each row's strongest attack
+is smallest summed over the rows measured, and SA-RL is level with it on most rows and fails on other victims
+(PPO Walker2d: SA-RL 56 %, IMAP-PC 14 % of the clean return), so the pair covers more victims than either
+alone. In games IMAP-PC+BR learns first and AP-MARL ends ahead at 20M (``docs/results.md``, "YouShallNotPass"),
+so both are run.
 """
 
 from __future__ import annotations
