@@ -66,6 +66,7 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     assert model.learning_rate == (5e-4 if algo == "sac" else 3e-4)
     if algo == "sac":
         assert model.policy.critic.n_critics == 3 and card["config"]["critics"] == 3
+        assert model.buffer_size == 152  # the training's steps and two spare per env, not SB3's 1M
     obs = np.random.default_rng(0).normal(size=(5, 11))
     nobs = victim.normalize(obs)
     want, _ = model.predict(nobs, deterministic=True)

@@ -36,6 +36,8 @@ from .io import atomic_write_json, check_writable, exclusive_lock
 from .victims.trained import CARD, CARD_FORMAT, MODEL, VECNORM, registry_dir, sha256
 
 ALGOS: tuple[str, ...] = ("ppo", "sac")
+#: SB3's default replay buffer size (SAC).
+SB3_BUFFER_SIZE = 1_000_000
 #: SAC settings of ``--her`` (goal-conditioned tasks): SB3's defaults otherwise.
 HER_SETTINGS: dict[str, Any] = {
     "learning_rate": 1e-3,
@@ -166,6 +168,9 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
     import stable_baselines3 as sb3
 
     lr = {"learning_rate": cfg.lr} if cfg.lr else {}
+    # SAC's replay buffer holds every step of a training shorter than SB3's default size (1M) either way; sized
+    # to the training, its checkpoints are smaller (SB3 pickles the whole array) and the training is the same
+    buffer = {"buffer_size": min(SB3_BUFFER_SIZE, cfg.steps + 2 * cfg.envs)}
     if cfg.her:
         policy_kwargs = {
             **HER_SETTINGS["policy_kwargs"],
@@ -180,14 +185,14 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             seed=cfg.seed,
             device="cpu",
             verbose=0,
-            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr},
+            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr, **buffer},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
     policy = {
         **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
         **({"n_critics": cfg.critics} if cfg.critics else {}),
     }
-    extra = {**lr, **({"policy_kwargs": policy} if policy else {})}
+    extra = {**lr, **({"policy_kwargs": policy} if policy else {}), **(buffer if cfg.algo == "sac" else {})}
     return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0, **extra)
 
 
