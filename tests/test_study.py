@@ -459,4 +459,4 @@ def test_the_committed_study_specs_expand(name):
     cells = spec.cells()
     assert cells and all(c.name == cell_name(c.config) for c in cells)
     if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
-        assert len(cells) == 144 and sum("+br" in c.name for c in cells) == 14
+        assert len(cells) == 148 and sum("+br" in c.name for c in cells) == 16
