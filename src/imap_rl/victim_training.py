@@ -171,12 +171,12 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
     # SAC's replay buffer holds every step of a training shorter than SB3's default size (1M) either way; sized
     # to the training, its checkpoints are smaller (SB3 pickles the whole array) and the training is the same
     buffer = {"buffer_size": min(SB3_BUFFER_SIZE, cfg.steps + 2 * cfg.envs)}
+    policy = {  # --net and --critics, over the defaults (SB3's, or HER_SETTINGS' with --her)
+        **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
+        **({"n_critics": cfg.critics} if cfg.critics else {}),
+    }
     if cfg.her:
-        policy_kwargs = {
-            **HER_SETTINGS["policy_kwargs"],
-            **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
-            **({"n_critics": cfg.critics} if cfg.critics else {}),
-        }
+        policy_kwargs = {**HER_SETTINGS["policy_kwargs"], **policy}
         return sb3.SAC(
             "MultiInputPolicy",
             venv,
@@ -188,10 +188,6 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr, **buffer},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
-    policy = {
-        **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
-        **({"n_critics": cfg.critics} if cfg.critics else {}),
-    }
     extra = {**lr, **({"policy_kwargs": policy} if policy else {}), **(buffer if cfg.algo == "sac" else {})}
     return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0, **extra)
 
