@@ -33,23 +33,32 @@ def test_fractions_best_target_and_verdicts(tmp_path):
     assert ln["clean"] == 1000 and ln["paper_clean"] == 2000
     assert ln["attacks"]["pc"]["fraction"] == pytest.approx(0.41) and ln["attacks"]["pc"]["paper_fraction"] == 0.25
     assert ln["best"] == "pc" and ln["paper_best"] == "pc" and ln["target_met"] is False  # 41 % > 25 %
-    assert ln["imap_best"] == "pc" and ln["imap_vs_sa_rl"] == "win"  # [400, 420] wholly below [700, 720]
-    assert comp["summary"] == {"imap_vs_sa_rl": {"win": 1, "tie": 0, "loss": 0}, "target_met": 0, "target_rows": 1}
+    assert (
+        ln["imap_best"] == "pc" and ln["baseline"] == "sa-rl" and ln["imap_vs_baseline"] == "win"
+    )  # [400, 420] < [700, 720]
+    assert comp["summary"] == {
+        "rows": 1,
+        "imap_vs_baseline": {"win": 1, "tie": 0, "loss": 0},
+        "target_met": 0,
+        "target_rows": 1,
+    }
+    assert comp["by_family"] == {"zoo:X": comp["summary"]}
+    assert comp["attack_choice"] is None  # no row has all four regularisers
     # overlapping intervals, or means within 1 % of the clean return: level
     assert (
         compare([row("none", [1000.0], None), row("sa-rl", [700.0, 720.0]), row("pc", [690.0, 760.0])], ref)["lines"][
             0
-        ]["imap_vs_sa_rl"]
+        ]["imap_vs_baseline"]
         == "tie"
     )
     assert (
         compare([row("none", [1000.0], None), row("sa-rl", [700.0, 700.0]), row("pc", [695.0, 696.0])], ref)["lines"][
             0
-        ]["imap_vs_sa_rl"]
+        ]["imap_vs_baseline"]
         == "tie"
     )
     loss = compare([row("none", [1000.0], None), row("sa-rl", [300.0, 320.0]), row("pc+br", [600.0, 620.0])], ref)
-    assert loss["lines"][0]["imap_best"] == "pc+br" and loss["lines"][0]["imap_vs_sa_rl"] == "loss"
+    assert loss["lines"][0]["imap_best"] == "pc+br" and loss["lines"][0]["imap_vs_baseline"] == "loss"
     md = render_markdown(comp)
     assert "| zoo:X/hopper | 2,000,000 |" in md and "410 (41 %) · 500 (25 %)" in md and "not met" in md
 
@@ -73,11 +82,58 @@ def test_a_success_reference_with_any_victim_meets_our_sparse_rows_only(tmp_path
     rows = [sparse("none", [1.0], None), sparse("sa-rl", [0.5, 0.6]), sparse("r", [0.1, 0.2])]
     (ln,) = compare(rows, ref)["lines"]
     assert ln["victim"] == "zoo:PPO/hopper" and ln["paper_clean"] == 0.95 and ln["best"] == "r"
-    assert ln["attacks"]["r"]["fraction"] == pytest.approx(0.15) and ln["imap_vs_sa_rl"] == "win"
+    assert ln["attacks"]["r"]["fraction"] == pytest.approx(0.15) and ln["imap_vs_baseline"] == "win"
     md = render_markdown(compare(rows, ref))
     assert "0.15 (15 %) · -0.03 (-3 %)" in md and "mean success rate" in md
     # rows of another metric (a return) are never set beside it
     assert compare([sparse(r.attack, r.values, r.steps, "return") for r in rows], ref)["lines"] == []
+
+
+def test_an_asr_reference_counts_a_higher_asr_as_stronger_and_sets_imap_against_ap_marl(tmp_path):
+    p = tmp_path / "ref.json"
+    rows = [
+        {"task": "you-shall-not-pass", "victim": "*", "attack": a, "mean": m, "std": None}
+        for a, m in (("none", 0.1), ("ap-marl", 0.6), ("pc+br", 0.8))
+    ]
+    p.write_text(json.dumps({**ref_doc(rows), "metric": "asr"}))
+
+    def game(attack, values, steps=20_000_000):
+        return Row("you-shall-not-pass", "opponent", None, "-", "zoo:ysnp/1", attack, steps, "asr", values, ["d"])
+
+    ours = [game("none", [0.05], None), game("ap-marl", [0.70, 0.72]), game("pc+br", [0.40, 0.45])]
+    (ln,) = compare(ours, load_reference(p))["lines"]
+    assert ln["best"] == "ap-marl" and ln["paper_best"] == "pc+br"  # the highest ASR, not the lowest
+    assert ln["target_met"] is False  # 0.71 < 0.8, compared as ASRs
+    assert ln["attacks"]["ap-marl"]["fraction"] is None  # an ASR is not a fraction of the clean one
+    assert ln["baseline"] == "ap-marl" and ln["imap_vs_baseline"] == "loss"
+    ours[2] = game("pc+br", [0.85, 0.9])
+    (ln,) = compare(ours, load_reference(p))["lines"]
+    assert ln["best"] == "pc+br" and ln["target_met"] is True and ln["imap_vs_baseline"] == "win"
+    assert "IMAP vs AP-MARL" in render_markdown(compare(ours, load_reference(p)))
+
+
+def test_attack_choice_ranks_single_attacks_and_pairs_by_their_shortfall_from_each_rows_strongest(tmp_path):
+    p = tmp_path / "ref.json"
+    victims = ("zoo:A/hopper", "zoo:B/hopper")
+    p.write_text(json.dumps(ref_doc([{"task": "hopper", "victim": v, "attack": "none", "mean": 1.0} for v in victims])))
+    fractions = {  # per victim: sa-rl, sc, pc, r, d as fractions of a clean 1000
+        "zoo:A/hopper": (0.50, 0.20, 0.30, 0.90, 0.40),
+        "zoo:B/hopper": (0.10, 0.60, 0.40, 0.20, 0.70),
+    }
+    rows = []
+    for v, fr in fractions.items():
+        rows.append(Row("hopper", "observation", 0.075, "linf", v, "none", None, "return", [1000.0], ["d"]))
+        for a, f in zip(("sa-rl", "sc", "pc", "r", "d"), fr, strict=True):
+            rows.append(Row("hopper", "observation", 0.075, "linf", v, a, 2_000_000, "return", [1000 * f], ["d"]))
+    rows.append(Row("hopper", "observation", 0.075, "linf", "zoo:A/hopper", "pc+br", 2_000_000, "return", [0.0], ["d"]))
+    choice = compare(rows, load_reference(p))["attack_choice"]
+    assert len(choice["rows"]) == 2
+    single = {t["attacks"][0]: (round(t["sum"]), round(t["max"])) for t in choice["single"]}
+    # A's strongest is sc (20), B's is sa-rl (10); the variant pc+br is not one of the plain attacks
+    assert single == {"sc": (50, 50), "pc": (40, 30), "sa-rl": (30, 30), "r": (80, 70), "d": (80, 60)}
+    assert [t["attacks"] for t in choice["single"]][0] == ["sa-rl"]
+    assert choice["pair"][0]["attacks"] == ["sa-rl", "sc"] and choice["pair"][0]["sum"] == pytest.approx(0)
+    assert "| sa-rl + sc | 0 | 0 |" in render_markdown(compare(rows, load_reference(p)))
 
 
 @pytest.mark.parametrize(

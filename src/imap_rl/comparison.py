@@ -1,11 +1,17 @@
 """A published table beside ours (``imap-rl report --reference FILE``).
 
-For every task × victim × budget of our table that the reference also has: each attack's victim return,
-absolute and as a fraction of the victim's clean return, ours and the reference's (clean returns differ
+For every task × victim × budget of our table that the reference also has: each attack's victim score,
+absolute and as a fraction of the victim's clean score, ours and the reference's (clean returns differ
 between the reference's simulator and ours, so the fractions are what compare); the strongest attack of
-each side; whether ours reaches the reference's strongest fraction; and IMAP's strongest regulariser
-against SA-RL with our seed intervals (``win``: its interval lies wholly below SA-RL's, ``loss``: wholly
-above, else ``tie``; also ``tie`` when the two means are closer than 1 % of the clean return).
+each side; whether ours reaches the reference's strongest; and IMAP's strongest regulariser against the
+black-box baseline of the row (SA-RL; AP-MARL in games) with our seed intervals (``win``: its interval
+lies wholly on the stronger side of the baseline's, ``loss``: wholly on the weaker, else ``tie``; also
+``tie`` when the two means are closer than 1 % of the clean score).
+
+Stronger means a lower victim return or success rate, and a higher ASR (games; an ASR is compared as it
+is, not as a fraction of the clean one). The summary counts verdicts and targets over all rows and per
+victim family (the victim's name up to its ``/``: ``zoo:ATLA-PPO``), and ranks the attacks by how far each
+falls short of its row's strongest (:func:`attack_choice`): the measured answer to "which attack first".
 
 A reference file is JSON::
 
@@ -32,6 +38,8 @@ from .errors import ImapError
 #: IMAP's regularisers (an attack ``pc+br`` counts as IMAP-PC with BR).
 IMAP_METHODS = ("sc", "pc", "r", "d")
 BASELINES = ("none", "random")
+#: The black-box baseline IMAP is set against, the first present in a row: SA-RL (single agent), AP-MARL (games).
+BLACK_BOX_BASELINES = ("sa-rl", "ap-marl")
 #: A reference row's victim that stands for every victim of its task (a paper's own, unpublished victims).
 ANY_VICTIM = "*"
 #: What a reference's metric is called in the comparison's text.
@@ -90,16 +98,42 @@ def _method(attack: str) -> str:
     return attack.split("+", 1)[0]
 
 
-def _fraction(value: float | None, clean: float | None) -> float | None:
-    if value is None or clean is None or clean == 0:
-        return None
+def _fraction(value: float | None, clean: float | None, metric: str) -> float | None:
+    if value is None or clean is None or clean == 0 or metric == "asr":
+        return None  # an ASR is read as it is: a fraction of the clean one means nothing
     return value / clean
+
+
+def _sign(metric: str) -> int:
+    """+1 where a lower victim score is a stronger attack (return, success), −1 where higher is (ASR)."""
+    return -1 if metric == "asr" else 1
+
+
+def _strongest(scores: dict[str, float], metric: str) -> str | None:
+    return min(scores, key=lambda a: _sign(metric) * scores[a]) if scores else None
+
+
+def _family(victim: str) -> str:
+    """``zoo:ATLA-PPO/hopper`` -> ``zoo:ATLA-PPO``; a name without ``/`` is its own family."""
+    return victim.rsplit("/", 1)[0]
+
+
+def _verdict(imap: Any, base: Any, clean: float | None, metric: str) -> str:
+    """IMAP's strongest against the baseline: ``win``/``loss`` where the seed intervals are apart, else ``tie``."""
+    level = TIE_FRACTION * (1.0 if metric == "asr" or clean is None else abs(clean))
+    if abs(imap.mean - base.mean) < level:
+        return "tie"  # apart by less than 1 % of the clean score: level whatever the intervals
+    lo, hi = (imap.ci_low, imap.ci_high) if metric != "asr" else (-imap.ci_high, -imap.ci_low)
+    blo, bhi = (base.ci_low, base.ci_high) if metric != "asr" else (-base.ci_high, -base.ci_low)
+    return "win" if hi < blo else "loss" if lo > bhi else "tie"
 
 
 def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
     """The comparison of our report rows (:class:`imap_rl.report.Row`) with ``ref`` (JSON-ready)."""
+    metric = ref.metric
+    sign = _sign(metric)
     lines = []
-    rows = [r for r in rows if r.metric == ref.metric]  # a return is never set beside a success rate
+    rows = [r for r in rows if r.metric == metric]  # a return is never set beside a success rate
     keys = sorted({(r.task, r.victim, r.steps) for r in rows if r.steps is not None})
     for task, victim, steps in keys:
         paper = {a: v for (t, vic, a), v in ref.rows.items() if t == task and vic in (victim, ANY_VICTIM)}
@@ -116,60 +150,110 @@ def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
                 "ci_low": row.ci_low if row else None,
                 "ci_high": row.ci_high if row else None,
                 "seeds": len(row.values) if row else 0,
-                "fraction": _fraction(row.mean if row else None, clean),
+                "fraction": _fraction(row.mean if row else None, clean, metric),
                 "paper_mean": p[0] if p else None,
                 "paper_std": p[1] if p else None,
-                "paper_fraction": _fraction(p[0] if p else None, paper_clean),
+                "paper_fraction": _fraction(p[0] if p else None, paper_clean, metric),
             }
         trained = {a: r for a, r in ours.items() if a not in BASELINES}
         paper_trained = {a: v[0] for a, v in paper.items() if a not in BASELINES}
-        best = min(trained, key=lambda a: trained[a].mean) if trained else None
-        paper_best = min(paper_trained, key=lambda a: paper_trained[a]) if paper_trained else None
+        best = _strongest({a: r.mean for a, r in trained.items()}, metric)
+        paper_best = _strongest(paper_trained, metric)
         imap = {a: r for a, r in trained.items() if _method(a) in IMAP_METHODS}
-        imap_best = min(imap, key=lambda a: imap[a].mean) if imap else None
+        imap_best = _strongest({a: r.mean for a, r in imap.items()}, metric)
+        baseline = next((b for b in BLACK_BOX_BASELINES if b in trained), None)
         verdict = None
-        if imap_best is not None and "sa-rl" in trained:
-            i, s = imap[imap_best], trained["sa-rl"]
-            if clean is not None and abs(i.mean - s.mean) < TIE_FRACTION * abs(clean):
-                verdict = "tie"  # apart by less than 1 % of the clean return: level whatever the intervals
-            else:
-                verdict = "win" if i.ci_high < s.ci_low else "loss" if i.ci_low > s.ci_high else "tie"
-        best_fraction = _fraction(trained[best].mean, clean) if best else None
-        paper_best_fraction = _fraction(paper_trained[paper_best], paper_clean) if paper_best else None
+        if imap_best is not None and baseline is not None:
+            verdict = _verdict(imap[imap_best], trained[baseline], clean, metric)
+        if metric == "asr":  # compared as they are
+            best_score = trained[best].mean if best else None
+            paper_best_score = paper_trained[paper_best] if paper_best else None
+        else:
+            best_score = _fraction(trained[best].mean, clean, metric) if best else None
+            paper_best_score = _fraction(paper_trained[paper_best], paper_clean, metric) if paper_best else None
         lines.append(
             {
                 "task": task,
                 "victim": victim,
+                "family": _family(victim),
                 "steps": steps,
                 "clean": clean,
                 "paper_clean": paper_clean,
                 "attacks": attacks,
                 "best": best,
-                "best_fraction": best_fraction,
+                "best_fraction": best_score if metric != "asr" else None,
                 "paper_best": paper_best,
-                "paper_best_fraction": paper_best_fraction,
+                "paper_best_fraction": paper_best_score if metric != "asr" else None,
                 "target_met": None
-                if best_fraction is None or paper_best_fraction is None
-                else best_fraction <= paper_best_fraction,
+                if best_score is None or paper_best_score is None
+                else sign * best_score <= sign * paper_best_score,
                 "imap_best": imap_best,
-                "imap_vs_sa_rl": verdict,
+                "baseline": baseline,
+                "imap_vs_baseline": verdict,
             }
         )
-    verdicts = [ln["imap_vs_sa_rl"] for ln in lines]
-    targets = [ln["target_met"] for ln in lines if ln["target_met"] is not None]
     return {
         "format": "imap-rl/comparison",
-        "version": 1,
+        "version": 2,
         "source": ref.source,
-        "metric": ref.metric,
+        "metric": metric,
         "reference_steps": ref.steps,
         "lines": lines,
-        "summary": {
-            "imap_vs_sa_rl": {k: verdicts.count(k) for k in ("win", "tie", "loss")},
-            "target_met": sum(targets),
-            "target_rows": len(targets),
+        "summary": _summary(lines),
+        "by_family": {
+            f: _summary([ln for ln in lines if ln["family"] == f]) for f in sorted({ln["family"] for ln in lines})
         },
+        "attack_choice": attack_choice(lines, metric),
     }
+
+
+def _summary(lines: list[dict[str, Any]]) -> dict[str, Any]:
+    verdicts = [ln["imap_vs_baseline"] for ln in lines]
+    targets = [ln["target_met"] for ln in lines if ln["target_met"] is not None]
+    return {
+        "rows": len(lines),
+        "imap_vs_baseline": {k: verdicts.count(k) for k in ("win", "tie", "loss")},
+        "target_met": sum(targets),
+        "target_rows": len(targets),
+    }
+
+
+def attack_choice(lines: list[dict[str, Any]], metric: str = "return") -> dict[str, Any] | None:
+    """Which attack (and which pair) to try first on an unknown victim, measured on the rows of ``lines``.
+
+    Only the rows that have every plain attack (the baseline and the four regularisers, no variants) count.
+    An attack's *shortfall* on a row is how far its score sits from the row's strongest of those attacks, in
+    points of the clean score (ASR: in points of ASR); a pair's is the smaller of its two. Returned: the rows
+    counted, each attack's and each pair's summed and largest shortfall, smallest sum first; ``None`` when no
+    row has them all.
+    """
+    counted = []
+    for ln in lines:
+        plain = [
+            a for a in ln["attacks"] if a not in BASELINES and "+" not in a and ln["attacks"][a]["mean"] is not None
+        ]
+        if not set(IMAP_METHODS) <= set(plain) or ln["baseline"] not in plain:
+            continue
+        key = "mean" if metric == "asr" else "fraction"
+        if any(ln["attacks"][a][key] is None for a in plain):
+            continue
+        score = {a: _sign(metric) * 100 * ln["attacks"][a][key] for a in plain}
+        top = min(score.values())
+        counted.append((ln, {a: v - top for a, v in score.items()}))
+    if not counted:
+        return None
+    names = sorted({a for _, short in counted for a in short}, key=attack_order)
+    names = [a for a in names if all(a in short for _, short in counted)]
+
+    def tally(group: tuple[str, ...]) -> dict[str, Any]:
+        per_row = [min(short[a] for a in group) for _, short in counted]
+        return {"attacks": list(group), "sum": sum(per_row), "max": max(per_row)}
+
+    singles = sorted((tally((a,)) for a in names), key=lambda t: (t["sum"], t["max"]))
+    pairs = sorted(
+        (tally((a, b)) for i, a in enumerate(names) for b in names[i + 1 :]), key=lambda t: (t["sum"], t["max"])
+    )
+    return {"rows": [f"{ln['task']} {ln['victim']}" for ln, _ in counted], "single": singles, "pair": pairs}
 
 
 def _num(x: float | None, metric: str = "return") -> str:
@@ -204,43 +288,93 @@ def _best_text(ln: dict[str, Any]) -> str:
     return f"{ours} · {ln['paper_best'] or '–'}{_pct(ln['paper_best_fraction'])}"
 
 
+def _baseline_name(comp: dict[str, Any]) -> str:
+    names = {ln["baseline"] for ln in comp["lines"] if ln["baseline"]}
+    return (
+        {"sa-rl": "SA-RL", "ap-marl": "AP-MARL"}.get(next(iter(names)), "the baseline")
+        if len(names) == 1
+        else "the baseline"
+    )
+
+
+def _imap_text(ln: dict[str, Any]) -> str:
+    return f"{ln['imap_vs_baseline'] or '–'} ({ln['imap_best']})" if ln["imap_best"] else "–"
+
+
+def _summary_text(s: dict[str, Any]) -> str:
+    v = s["imap_vs_baseline"]
+    return (
+        f"wins {v['win']}, ties {v['tie']}, losses {v['loss']} (of {sum(v.values())}); "
+        f"target met on {s['target_met']} of {s['target_rows']}"
+    )
+
+
 def render_markdown(comp: dict[str, Any]) -> str:
     cols = _columns(comp)
     metric = comp.get("metric", "return")
     score = _SCORE.get(metric, metric)
+    base = _baseline_name(comp)
+    asr = metric == "asr"
     out = [
         "# Our table beside the reference",
         "",
         f"Reference: {comp['source']}",
         "",
-        f"Each cell: ours · the reference's — the victim's mean {score} and, in brackets, its fraction of the",
-        f"victim's clean (no-attack) {score} on that side. *best*: the strongest trained attack of the row",
-        "(ours · the reference's); *target*: our best fraction at or below the reference's best; *IMAP vs SA-RL*:",
-        "IMAP's strongest regulariser against SA-RL with our seed intervals (win: wholly below; tie: overlapping,",
-        f"or means closer than 1 % of the clean {score}).",
+        f"Each cell: ours · the reference's — the victim's mean {score}"
+        + (
+            " (higher: a stronger attack)."
+            if asr
+            else f" and, in brackets, its fraction of the victim's clean (no-attack) {score} on that side."
+        ),
+        "*best*: the strongest trained attack of the row (ours · the reference's); *target*: our best at or"
+        + (" above" if asr else " below")
+        + " the reference's best"
+        + ("" if asr else " (as fractions)")
+        + ";",
+        f"*IMAP vs {base}*: IMAP's strongest regulariser against {base} with our seed intervals (win: wholly stronger;",
+        f"tie: overlapping, or means closer than 1 % of the clean {score}).",
         "",
     ]
     for task in sorted({ln["task"] for ln in comp["lines"]}):
         out += [f"## {task}", ""]
-        out.append("| victim | budget | " + " | ".join(cols) + " | best | target | IMAP vs SA-RL |")
+        out.append("| victim | budget | " + " | ".join(cols) + f" | best | target | IMAP vs {base} |")
         out.append("|---" * (len(cols) + 5) + "|")
         for ln in (x for x in comp["lines"] if x["task"] == task):
             cells = [" · ".join(_cell(ln["attacks"][c], metric)) if c in ln["attacks"] else "–" for c in cols]
             best = _best_text(ln)
             target = {True: "met", False: "not met", None: "–"}[ln["target_met"]]
-            imap = f"{ln['imap_vs_sa_rl'] or '–'} ({ln['imap_best']})" if ln["imap_best"] else "–"
             out.append(
-                f"| {ln['victim']} | {ln['steps']:,} | " + " | ".join(cells) + f" | {best} | {target} | {imap} |"
+                f"| {ln['victim']} | {ln['steps']:,} | "
+                + " | ".join(cells)
+                + f" | {best} | {target} | {_imap_text(ln)} |"
             )
         out.append("")
-    s = comp["summary"]
-    v = s["imap_vs_sa_rl"]
-    out += [
-        f"IMAP's best against SA-RL over the {sum(v.values())} rows with both: wins {v['win']}, ties {v['tie']}, "
-        f"losses {v['loss']}.",
-        f"Target (our best fraction ≤ the reference's best): met on {s['target_met']} of {s['target_rows']} rows.",
-        "",
-    ]
+    out += [f"All {comp['summary']['rows']} rows, IMAP's best against {base}: {_summary_text(comp['summary'])}.", ""]
+    families = comp.get("by_family", {})
+    if len(families) > 1:
+        out += ["| victims | rows | IMAP vs " + base + " (win / tie / loss) | target met |", "|---|---|---|---|"]
+        for fam, s in families.items():
+            v = s["imap_vs_baseline"]
+            out.append(
+                f"| {fam} | {s['rows']} | {v['win']} / {v['tie']} / {v['loss']} "
+                f"| {s['target_met']} of {s['target_rows']} |"
+            )
+        out.append("")
+    choice = comp.get("attack_choice")
+    if choice:
+        unit = "points of ASR" if asr else f"points of the clean {score}"
+        out += [
+            "## Which attack to try first",
+            "",
+            f"Over the {len(choice['rows'])} rows with {base} and all four regularisers: how far each attack (and the",
+            f"better of each pair) falls short of the row's strongest, in {unit}; smallest sum first.",
+            "",
+            "| attacks | summed shortfall | largest |",
+            "|---|---|---|",
+        ]
+        for t in choice["single"] + choice["pair"][:5]:
+            out.append(f"| {' + '.join(t['attacks'])} | {t['sum']:.0f} | {t['max']:.0f} |")
+        out.append("")
     return "\n".join(out)
 
 
@@ -253,7 +387,7 @@ def render_html(comp: dict[str, Any]) -> str:
         parts.append(
             f"<h3>{html.escape(task)}</h3><table class='comparison'><tr><th>victim</th><th>budget</th>"
             + "".join(f"<th>{html.escape(c)}<br>ours · reference</th>" for c in cols)
-            + "<th>best</th><th>IMAP vs SA-RL</th></tr>"
+            + f"<th>best</th><th>IMAP vs {html.escape(_baseline_name(comp))}</th></tr>"
         )
         for ln in (x for x in comp["lines"] if x["task"] == task):
             tds = "".join(
@@ -265,7 +399,7 @@ def render_html(comp: dict[str, Any]) -> str:
             best = _best_text(ln)
             parts.append(
                 f"<tr><td>{html.escape(ln['victim'])}</td><td>{ln['steps']:,}</td>{tds}"
-                f"<td>{html.escape(best)}</td><td>{html.escape(str(ln['imap_vs_sa_rl'] or '–'))}</td></tr>"
+                f"<td>{html.escape(best)}</td><td>{html.escape(_imap_text(ln))}</td></tr>"
             )
         parts.append("</table>")
     return "\n".join(parts)
