@@ -98,18 +98,20 @@ def attack_portfolio(
 ) -> PortfolioResult:
     """Run ``attacks`` (default: the task's portfolio) on ``cfg``'s task and victim with ``cfg.steps`` steps in
     all, split equally; ``cfg.method`` and ``cfg.schedule`` are ignored. Task and victim must be names."""
-    from .study import StudySpec, run_study
+    from .study import Grid, StudySpec, run_study
     from .tasks import score_of
 
     chosen = check_portfolio(cfg, attacks)
     share = cfg.steps // len(chosen)
     spec = StudySpec(
         name="auto",
-        tasks=(cfg.task_name,),
-        attacks=tuple(chosen),
-        seeds=(cfg.seed,),
-        steps=(share,),
-        victims=(cfg.victim_name,) if cfg.victim_name else (),
+        grid=Grid(
+            tasks=(cfg.task_name,),
+            attacks=tuple(chosen),
+            seeds=(cfg.seed,),
+            steps=(share,),
+            victims=(cfg.victim_name,) if cfg.victim_name else (),
+        ),
         options=_options(cfg),
     )
     run_dir = Path(run_dir)

@@ -83,6 +83,9 @@ class Grid:
     seeds: tuple[int, ...]
     steps: tuple[int, ...]
     victims: tuple[str, ...] = ()
+    """Victim specs; ``{task}`` is replaced by the name of the task whose victims serve the cell's task (its own
+    name; a sparse task's dense task, e.g. ``zoo:PPO/{task}`` on ``sparse-hopper`` is ``zoo:PPO/hopper``); empty:
+    each task's default victim."""
 
 
 @dataclass(frozen=True)
@@ -90,14 +93,8 @@ class StudySpec:
     """A parsed study spec; :meth:`cells` expands it."""
 
     name: str
-    tasks: tuple[str, ...]
-    attacks: tuple[str, ...]
-    seeds: tuple[int, ...]
-    steps: tuple[int, ...]
-    victims: tuple[str, ...] = ()
-    """Victim specs; ``{task}`` is replaced by the name of the task whose victims serve the cell's task (its own
-    name; a sparse task's dense task, e.g. ``zoo:PPO/{task}`` on ``sparse-hopper`` is ``zoo:PPO/hopper``); empty:
-    each task's default victim."""
+    grid: Grid
+    """The study's own cells (``[study]``)."""
     options: dict[str, Any] = field(default_factory=dict)
     reuse: tuple[Path, ...] = ()
     """Folders of finished runs (study folders or record folders, relative to the spec file) from which a
@@ -138,14 +135,9 @@ class StudySpec:
         name = study["name"]
         if not isinstance(name, str) or not name or slug(name) != name:
             raise ImapError(f"{where}: study name must be a non-empty file-name-safe string, got {name!r}")
-        grid = _grid(study, where)
         spec = cls(
             name=name,
-            tasks=grid.tasks,
-            attacks=grid.attacks,
-            seeds=grid.seeds,
-            steps=grid.steps,
-            victims=grid.victims,
+            grid=_grid(study, where),
             options=options,
             source=text,
             reuse=tuple((base or Path.cwd()) / r for r in _strings(study, "reuse", where, allow_empty=True))
@@ -159,7 +151,7 @@ class StudySpec:
     @property
     def grids(self) -> tuple[Grid, ...]:
         """The study's own grid, then its extra grids."""
-        return (Grid(self.tasks, self.attacks, self.seeds, self.steps, self.victims), *self.extra)
+        return (self.grid, *self.extra)
 
     def cells(self) -> list[Cell]:
         """Every cell of the grids, in a fixed order (per grid: task, victim, attack, budget, seed)."""
