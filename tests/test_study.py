@@ -460,3 +460,33 @@ def test_the_committed_study_specs_expand(name):
     assert cells and all(c.name == cell_name(c.config) for c in cells)
     if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
         assert len(cells) == 148 and sum("+br" in c.name for c in cells) == 16
+
+
+@pytest.mark.parametrize(
+    "file, text, message",
+    [
+        ("evaluation.json", '{"results": 5}', 'not an evaluation \\(no "results" table\\)'),
+        ("evaluation.json", "[1, 2]", 'not an evaluation \\(no "results" table\\)'),
+        ("evaluation.json", '{"results": {"none": 3}}', "result 'none' has no summary of finite numbers"),
+        ("evaluation.json", '{"results": {"none": {"summary": {"mean": "x"}}}}', "no summary of finite numbers"),
+        ("evaluation.json", '{"results": {}, "eps": "wide"}', '"eps" must be a number'),
+        ("config.json", None, '"seed" is missing or not an integer'),
+    ],
+)
+def test_a_record_of_the_wrong_shape_is_one_error_naming_its_file_and_nothing_is_written(tmp_path, file, text, message):
+    import shutil
+    from pathlib import Path
+
+    from imap_rl.report import report
+
+    src = Path(__file__).parent.parent / "experiments" / "dense-zoo" / "runs" / "hopper-zoo-PPO-hopper-pc-2M-s0"
+    run = tmp_path / "runs" / src.name
+    shutil.copytree(src, run, ignore=shutil.ignore_patterns("*.pt"))
+    if text is None:  # a config whose seed is a string
+        doc = json.loads((run / file).read_text())
+        doc["config"]["seed"] = "0"
+        text = json.dumps(doc)
+    (run / file).write_text(text)
+    with pytest.raises(ImapError, match=f"{file}.*{message}|{message}"):
+        report([tmp_path / "runs"], tmp_path / "out", videos=False, plots=False)
+    assert not (tmp_path / "out").exists()

@@ -106,6 +106,41 @@ def _score_of(task: str) -> str:
         return "return"
 
 
+def _check_run(run_path: Path, config: Any, evaluation: Any) -> None:
+    """What the report reads of a run is there and of the right kind, or one :class:`ImapError` naming the file."""
+
+    def number(x: Any) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+    where = run_path / "config.json"
+    if not isinstance(config, dict):
+        raise ImapError(f'{where}: its "config" is not a table')
+    fields = {
+        "task": (str, "a string"),
+        "method": (str, "a string"),
+        "seed": (int, "an integer"),
+        "steps": (int, "an integer"),
+    }
+    for key, (kind, what) in fields.items():
+        if not isinstance(config.get(key), kind) or isinstance(config.get(key), bool):
+            raise ImapError(f'{where}: "{key}" is missing or not {what}')
+    if not isinstance(config.get("schedule"), str | None) or not isinstance(config.get("victim"), str | None):
+        raise ImapError(f'{where}: "schedule" and "victim" must be strings or null')
+    where = run_path / "evaluation.json"
+    if not isinstance(evaluation, dict) or not isinstance(evaluation.get("results"), dict):
+        raise ImapError(f'{where} is not an evaluation (no "results" table)')
+    if not (evaluation.get("eps") is None or number(evaluation["eps"])) or not isinstance(
+        evaluation.get("config", {}), dict
+    ):
+        raise ImapError(f'{where}: "eps" must be a number and "config" a table')
+    for name, result in evaluation["results"].items():
+        summary = result.get("summary") if isinstance(result, dict) else None
+        if not isinstance(summary, dict) or not all(
+            number(summary.get(k)) for k in ("mean", "success", "asr") if k == "mean" or k in summary
+        ):
+            raise ImapError(f"{where}: result {name!r} has no summary of finite numbers")
+
+
 def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
     """Finished runs under ``paths`` (study folders, run directories, or folders of run directories)
     and the unfinished ones (no evaluation.json) found on the way."""
@@ -132,6 +167,7 @@ def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
             evaluation = json.loads(ev_path.read_text())
         except (OSError, ValueError) as exc:
             raise ImapError(f"{ev_path} is unreadable: {exc}") from exc
+        _check_run(run_path, header["config"], evaluation)
         finished.append(Run(run_path, header["config"], evaluation))
 
     for p in paths:
