@@ -165,3 +165,21 @@ def test_tasks_lists_every_task_with_its_victims(zoo):
     assert infos["kick-and-defend"]["eps"] is None and infos["kick-and-defend"]["horizon"] == 500
     table = run("tasks", env={"COLUMNS": "80"})
     assert table.returncode == 0 and "kick-and-defend" in table.stdout
+
+
+def test_error_lines_print_brackets_in_messages_and_paths_as_they_are(tmp_path):
+    spec = tmp_path / "[red]spec.toml"
+    spec.write_text("[options]\n")
+    p = run("sweep", str(spec), "--dir", str(tmp_path / "study"))
+    assert p.returncode == 2
+    assert p.stderr.strip() == f"error: {spec} needs a [study] table (name, tasks, victims, attacks, seeds, steps)"
+    assert not (tmp_path / "study").exists()
+
+
+def test_records_into_a_file_is_one_error_and_writes_nothing(tmp_path):
+    out = tmp_path / "records"
+    out.write_text("not a folder")
+    runs = Path(__file__).parent.parent / "experiments" / "ysnp" / "runs"
+    p = run("records", str(runs), "--out", str(out))
+    assert p.returncode == 2 and p.stderr.strip() == f"error: --out {out} is a file, not a folder", p.stderr
+    assert out.read_text() == "not a folder"

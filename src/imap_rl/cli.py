@@ -15,6 +15,7 @@ from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -56,11 +57,15 @@ def user_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except ImapError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True, markup=True)
+            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except OSError as exc:  # the file system said no (permissions, a full disk, a vanished folder)
             where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
-            err_console.print(f"[bold red]error:[/] {exc.strerror or exc}{where}", highlight=False, soft_wrap=True)
+            err_console.print(
+                f"[bold red]error:[/] {escape(str(exc.strerror or exc))}{escape(where)}",
+                highlight=False,
+                soft_wrap=True,
+            )
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
@@ -705,12 +710,12 @@ def zoo_verify(
         path = locate(e, zoo_dir)
         if path is None:
             missing += 1
-            console.print(f"[yellow]missing[/]  {e.path}")
+            console.print(f"[yellow]missing[/]  {escape(e.path)}")
         elif sha256_bytes(path.read_bytes()) != e.sha256:
             bad += 1
-            console.print(f"[red]MISMATCH[/] {path}")
+            console.print(f"[red]MISMATCH[/] {escape(str(path))}")
         else:
-            console.print(f"[green]ok[/]       {path}")
+            console.print(f"[green]ok[/]       {escape(str(path))}")
     console.print(f"{bad} mismatched, {missing} missing")
     if bad or (missing and not missing_ok):
         raise typer.Exit(1)
@@ -734,10 +739,10 @@ def zoo_fetch(
     for e in selected:
         try:
             path = fetch(e, dest=dest, url=url, force=force)
-            console.print(f"[green]ok[/] {path}")
+            console.print(f"[green]ok[/] {escape(str(path))}")
         except ImapError as exc:
             failures.append(str(exc))
-            err_console.print(f"[red]failed[/] {e.path}: {exc}", highlight=False)
+            err_console.print(f"[red]failed[/] {escape(e.path)}: {escape(str(exc))}", highlight=False)
     if failures:
         raise ImapError(f"{len(failures)} of {len(selected)} downloads failed")
 

@@ -689,6 +689,8 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
 
     from .report import find_runs
 
+    if Path(dest).exists() and not Path(dest).is_dir():
+        raise ImapError(f"--out {dest} is a file, not a folder")
     runs, open_runs = find_runs(sources)
     written = []
     for run in runs:
