@@ -214,3 +214,70 @@ def test_garbage_metrics_file_is_cut_back_not_fatal(tmp_path_factory, text):
         assert "\n" not in str(exc)
         return
     assert run.metrics_path.read_text().splitlines()[0] == ",".join(METRIC_FIELDS)
+
+
+def _adversary_file(tmp_path_factory, **changes):
+    import io
+
+    import torch
+
+    src = Path(__file__).parent.parent / "experiments" / "dense-zoo" / "runs" / "hopper-zoo-PPO-hopper-pc-2M-s0"
+    d = torch.load(src / "adversary.pt", map_location="cpu", weights_only=True)
+    d.update(changes)
+    buf = io.BytesIO()
+    torch.save(d, buf)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"version": "1"}, "format version '1'"),
+        ({"meta": "{}"}, "damaged imap-rl adversary file \\(KeyError"),
+        ({"policy": {}}, "damaged imap-rl adversary file \\(RuntimeError"),
+        ({"obs_rms": {"mean": np.zeros(3), "var": np.ones(3), "count": 1.0}}, "damaged"),
+        ({"obs_clip": "wide"}, "damaged imap-rl adversary file \\(ValueError"),
+    ],
+)
+def test_an_adversary_file_with_the_wrong_contents_is_one_error_line(tmp_path_factory, change, message):
+    import torch
+
+    from imap_rl.adversary import load_adversary
+
+    if "obs_rms" in change:  # torch's weights-only loader takes tensors, not arrays
+        change = {"obs_rms": {k: torch.as_tensor(v) for k, v in change["obs_rms"].items()}}
+    path = tmp_path_factory.mktemp("adv") / "adversary.pt"
+    path.write_bytes(_adversary_file(tmp_path_factory, **change))
+    with pytest.raises(ImapError, match=message) as info:
+        load_adversary(path)
+    assert "\n" not in str(info.value)
+
+
+@SETTINGS
+@given(**corruptions)
+def test_a_corrupted_adversary_file_loads_or_is_one_error_line(tmp_path_factory, how, where, byte):
+    from imap_rl.adversary import load_adversary
+
+    path = tmp_path_factory.mktemp("adv") / "adversary.pt"
+    path.write_bytes(_corrupt(_adversary_file(tmp_path_factory), how, where, byte))
+    try:
+        adv = load_adversary(path)
+    except ImapError as exc:
+        assert "\n" not in str(exc) and str(path) in str(exc)
+        return
+    assert adv.meta["obs_dim"] == 11 and adv.act(np.zeros(11)).shape == (11,)  # a flip inside a weight loads
+
+
+def test_evaluate_with_an_empty_adversary_file_is_one_error_line(tmp_path):
+    (tmp_path / "adversary.pt").write_bytes(b"")
+    p = subprocess.run(
+        [sys.executable, "-m", "imap_rl", "evaluate", "--adversary", str(tmp_path / "adversary.pt")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 2
+    assert p.stderr.strip() == (
+        f"error: cannot read adversary file {tmp_path / 'adversary.pt'}: not a file torch loads with weights only"
+        " (EOFError)"
+    ), p.stderr

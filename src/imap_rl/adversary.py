@@ -60,14 +60,25 @@ def load_adversary(path: Path) -> Adversary:
     try:
         d = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for corrupt files
-        raise ImapError(f"cannot read adversary file {path}: {str(exc).splitlines()[0]}") from exc
+        # torch's own text for a file it will not load safely suggests loading it unsafely: not repeated here
+        raise ImapError(
+            f"cannot read adversary file {path}: not a file torch loads with weights only ({type(exc).__name__})"
+        ) from exc
     if not isinstance(d, dict) or d.get("format") != FORMAT:
         raise ImapError(f"{path} is not an imap-rl adversary file")
-    if d["version"] > VERSION:
-        raise ImapError(f"{path} has format version {d['version']}; this imap-rl reads up to {VERSION}")
-    meta = json.loads(d["meta"])
-    policy = GaussianPolicy(meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"]))
-    policy.load_state_dict(d["policy"])
-    rms = RunningMeanStd((meta["obs_dim"],))
-    rms.load_state_dict(d["obs_rms"])
-    return Adversary(policy.eval(), rms, float(d["obs_clip"]), meta)
+    if not isinstance(d.get("version"), int) or d["version"] > VERSION:
+        raise ImapError(f"{path} has format version {d.get('version')!r}; this imap-rl reads up to {VERSION}")
+    try:
+        meta = json.loads(d["meta"])
+        obs_dim = int(meta["obs_dim"])
+        policy = GaussianPolicy(obs_dim, int(meta["act_dim"]), tuple(int(h) for h in meta["hidden"]))
+        policy.load_state_dict(d["policy"])
+        rms = RunningMeanStd((obs_dim,))
+        rms.load_state_dict(d["obs_rms"])
+        if rms.mean.shape != (obs_dim,) or rms.var.shape != (obs_dim,):
+            raise ValueError(f"its observation statistics do not have {obs_dim} entries")
+        obs_clip = float(d["obs_clip"])
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:  # RuntimeError: wrong tensor shapes
+        first = (str(exc).strip().splitlines() or [""])[0]
+        raise ImapError(f"{path} is a damaged imap-rl adversary file ({type(exc).__name__}: {first})") from exc
+    return Adversary(policy.eval(), rms, obs_clip, meta)
