@@ -29,7 +29,7 @@ def test_mlp_forward_matches_torch_reference(zoo_file):
     assert victim.obs_clip == 10.0
 
 
-def _fake_atla_checkpoint(tmp_path, policy_model) -> bytes:
+def _fake_atla_checkpoint(tmp_path, policy_model, obs_dim: int = 4) -> bytes:
     """A checkpoint pickling policy_gradients classes, as the real zoo files do."""
     mod = types.ModuleType("policy_gradients.torch_utils")
     pg = types.ModuleType("policy_gradients")
@@ -47,7 +47,7 @@ def _fake_atla_checkpoint(tmp_path, policy_model) -> bytes:
     sys.modules.update({"policy_gradients": pg, mod.__name__: mod})
     try:
         rs = RunningStat()
-        rs._n, rs._M, rs._S = 101, np.linspace(-1, 1, 4), np.full(4, 400.0)
+        rs._n, rs._M, rs._S = 101, np.linspace(-1, 1, obs_dim), np.full(obs_dim, 400.0)
         zf = ZFilter()
         zf.center, zf.scale, zf.clip, zf.rs = True, True, 10.0, rs
         path = tmp_path / "fake.model"
@@ -101,3 +101,47 @@ def test_checkpoint_with_foreign_global_is_refused(tmp_path):
     torch.save({"policy_model": {}, "envs": [Evil()]}, p)
     with pytest.raises(ImapError, match="forbidden global '(os|posix).system'"):
         load_checkpoint(p.read_bytes())
+
+
+@pytest.mark.parametrize("direct", [True, False])
+def test_an_attacked_lstm_victim_keeps_its_memory_through_each_episode_and_starts_afresh_at_the_next(tmp_path, direct):
+    """Under the observation threat the victim's LSTM sees each episode as one sequence from a zero state."""
+    from imap_rl.threats.single_agent import SingleAgentThreat
+
+    torch.manual_seed(1)
+    emb, lstm, out_layer = torch.nn.Linear(11, 8), torch.nn.LSTM(8, 8, batch_first=True), torch.nn.Linear(8, 3)
+    sd = OrderedDict({f"embedding_layer.{k}": v for k, v in emb.state_dict().items()})
+    sd.update({f"lstm.{k}": v for k, v in lstm.state_dict().items()})
+    sd.update({f"output_layer.{k}": v for k, v in out_layer.state_dict().items()})
+    sd["log_stdev"] = torch.zeros(3)
+    victim = victim_from_checkpoint(load_checkpoint(_fake_atla_checkpoint(tmp_path, sd, obs_dim=11)), "fake")
+    inputs, actions, act = [], [], victim.act
+
+    def recording_act(nobs, *args, **kwargs):
+        a = act(nobs, *args, **kwargs)
+        inputs.append(np.array(nobs))
+        actions.append(np.array(a))
+        return a
+
+    victim.act = recording_act
+    threat = SingleAgentThreat(get_task("hopper"), victim, 2, kind="observation", direct=direct)
+    threat.reset(0)
+    rng = np.random.default_rng(0)
+    ended = []  # per step: which envs' episodes ended there (the next step starts a new one)
+    for t in range(150):
+        out = threat.step(rng.uniform(-1, 1, (2, 11)).astype(np.float32))
+        ended.append(out.terminated | out.truncated)
+        if t == 6:  # restart env 1 alone, so that the two envs' episodes end at different steps
+            threat.reset_slot(1, 99)
+            threat.begin_episodes(np.array([False, True]))
+            ended[t][1] = True
+    threat.close()
+    assert len(inputs) == 150  # the victim acts once per step
+    for j in range(2):  # cut env j's steps where its episodes ended; replay each through torch from a zero state
+        cuts = [0] + [t + 1 for t in range(149) if ended[t][j]] + [150]
+        assert len(cuts) >= 5  # the random-weight hopper falls: several episodes in 150 steps
+        for a, b in zip(cuts, cuts[1:], strict=False):
+            seq = torch.from_numpy(np.stack([x[j] for x in inputs[a:b]]))[None]
+            with torch.no_grad():
+                ref = out_layer(lstm(emb(seq))[0])[0].numpy()
+            np.testing.assert_allclose(np.stack([x[j] for x in actions[a:b]]), ref, rtol=1e-4, atol=1e-5)
