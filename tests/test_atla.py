@@ -145,3 +145,34 @@ def test_an_attacked_lstm_victim_keeps_its_memory_through_each_episode_and_start
             with torch.no_grad():
                 ref = out_layer(lstm(emb(seq))[0])[0].numpy()
             np.testing.assert_allclose(np.stack([x[j] for x in actions[a:b]]), ref, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("direct", [True, False])
+def test_the_observation_threat_perturbs_a_zoo_victim_inside_its_own_normaliser(zoo, direct):
+    """The ε-ball is around the victim's normalised input (ATLA's ZFilter), not around the raw observation."""
+    from imap_rl.threats.single_agent import SingleAgentThreat
+
+    task = get_task("hopper")
+    victim = load_victim("zoo:ATLA-PPO/hopper", task)
+    pairs, normalize, act = [], victim.normalize, victim.act
+    victim.normalize = lambda obs: pairs.append([np.array(obs), normalize(obs)]) or pairs[-1][1]
+
+    def recording_act(nobs, *args, **kwargs):
+        pairs[-1].append(np.array(nobs))
+        return act(nobs, *args, **kwargs)
+
+    victim.act = recording_act
+    threat = SingleAgentThreat(task, victim, 3, kind="observation", eps=0.075, direct=direct)
+    threat.reset(0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        threat.step(rng.choice([-1.0, 1.0], (3, 11)).astype(np.float32))
+    threat.close()
+    raw, clean, seen = (np.stack([p[i] for p in pairs if len(p) == 3]) for i in range(3))
+    assert len(raw) == 40
+    gap = np.abs(seen - clean)
+    assert gap.max() <= 0.075 + 1e-5 and np.mean(np.isclose(gap, 0.075, atol=1e-5)) > 0.95  # ±ε on each entry
+    scale = victim.normalizer.scale
+    np.testing.assert_allclose(clean, np.clip((raw - victim.normalizer.mean) / scale, -10, 10), rtol=1e-5, atol=1e-5)
+    # in raw units the same perturbation is ε·scale, far from ε wherever the normaliser's scale is not 1
+    assert np.abs(scale - 1).max() > 0.5 and np.abs(seen * scale - clean * scale).max() > 2 * 0.075
