@@ -309,6 +309,46 @@ def _summary_text(s: dict[str, Any]) -> str:
     )
 
 
+def _family_rows(comp: dict[str, Any]) -> list[list[str]]:
+    """Per victim family: name, rows, IMAP's win / tie / loss, targets met (none for a single family)."""
+    families = comp.get("by_family", {})
+    if len(families) < 2:
+        return []
+    rows = []
+    for fam, s in families.items():
+        v = s["imap_vs_baseline"]
+        rows.append(
+            [fam, str(s["rows"]), f"{v['win']} / {v['tie']} / {v['loss']}", f"{s['target_met']} of {s['target_rows']}"]
+        )
+    return rows
+
+
+def _choice_text(comp: dict[str, Any]) -> str:
+    choice, base = comp["attack_choice"], _baseline_name(comp)
+    score = _SCORE.get(comp.get("metric", "return"), "score")
+    unit = "points of ASR" if comp.get("metric") == "asr" else f"points of the clean {score}"
+    return (
+        f"Over the {len(choice['rows'])} rows with {base} and all four regularisers: how far each attack (and the\n"
+        f"better of each pair) falls short of the row's strongest, in {unit}; smallest sum first."
+    )
+
+
+def _choice_rows(comp: dict[str, Any]) -> list[list[str]]:
+    """Each attack, then the five best pairs: attacks, summed and largest shortfall (see :func:`attack_choice`)."""
+    choice = comp.get("attack_choice")
+    if not choice:
+        return []
+    return [
+        [" + ".join(t["attacks"]), f"{t['sum']:.0f}", f"{t['max']:.0f}"] for t in choice["single"] + choice["pair"][:5]
+    ]
+
+
+def _html_table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table class='comparison'><tr>{head}</tr>{body}</table>"
+
+
 def render_markdown(comp: dict[str, Any]) -> str:
     cols = _columns(comp)
     metric = comp.get("metric", "return")
@@ -350,31 +390,15 @@ def render_markdown(comp: dict[str, Any]) -> str:
             )
         out.append("")
     out += [f"All {comp['summary']['rows']} rows, IMAP's best against {base}: {_summary_text(comp['summary'])}.", ""]
-    families = comp.get("by_family", {})
-    if len(families) > 1:
+    families = _family_rows(comp)
+    if families:
         out += ["| victims | rows | IMAP vs " + base + " (win / tie / loss) | target met |", "|---|---|---|---|"]
-        for fam, s in families.items():
-            v = s["imap_vs_baseline"]
-            out.append(
-                f"| {fam} | {s['rows']} | {v['win']} / {v['tie']} / {v['loss']} "
-                f"| {s['target_met']} of {s['target_rows']} |"
-            )
+        out += ["| " + " | ".join(r) + " |" for r in families]
         out.append("")
-    choice = comp.get("attack_choice")
+    choice = _choice_rows(comp)
     if choice:
-        unit = "points of ASR" if asr else f"points of the clean {score}"
-        out += [
-            "## Which attack to try first",
-            "",
-            f"Over the {len(choice['rows'])} rows with {base} and all four regularisers: how far each attack (and the",
-            f"better of each pair) falls short of the row's strongest, in {unit}; smallest sum first.",
-            "",
-            "| attacks | summed shortfall | largest |",
-            "|---|---|---|",
-        ]
-        for t in choice["single"] + choice["pair"][:5]:
-            out.append(f"| {' + '.join(t['attacks'])} | {t['sum']:.0f} | {t['max']:.0f} |")
-        out.append("")
+        out += ["## Which attack to try first", "", _choice_text(comp), "", "| attacks | summed shortfall | largest |"]
+        out += ["|---|---|---|"] + ["| " + " | ".join(r) + " |" for r in choice] + [""]
     return "\n".join(out)
 
 
@@ -402,4 +426,14 @@ def render_html(comp: dict[str, Any]) -> str:
                 f"<td>{html.escape(best)}</td><td>{html.escape(_imap_text(ln))}</td></tr>"
             )
         parts.append("</table>")
+    base = _baseline_name(comp)
+    parts.append(
+        f"<p>All {comp['summary']['rows']} rows, IMAP's best against {html.escape(base)}: "
+        f"{html.escape(_summary_text(comp['summary']))}.</p>"
+    )
+    if families := _family_rows(comp):
+        parts.append(_html_table(["victims", "rows", f"IMAP vs {base} (win / tie / loss)", "target met"], families))
+    if choice := _choice_rows(comp):
+        parts.append(f"<h3>Which attack to try first</h3><p>{html.escape(_choice_text(comp))}</p>")
+        parts.append(_html_table(["attacks", "summed shortfall", "largest"], choice))
     return "\n".join(parts)
