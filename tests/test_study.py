@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from imap_rl.errors import ImapError
-from imap_rl.report import report
+from imap_rl.report import Row, report
 from imap_rl.study import StudySpec, cell_name, run_study
 
 TINY_OPTIONS = """
@@ -459,7 +459,70 @@ def test_the_committed_study_specs_expand(name):
     cells = spec.cells()
     assert cells and all(c.name == cell_name(c.config) for c in cells)
     if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
-        assert len(cells) == 148 and sum("+br" in c.name for c in cells) == 16
+        assert len(spec.grid.tasks) * len(spec.grid.victims) * len(spec.grid.attacks) * len(spec.grid.seeds) == 120
+        assert len(cells) == 152 and sum("+br" in c.name for c in cells) == 18
+
+
+def test_every_follow_up_the_report_lists_for_the_committed_dense_zoo_records_is_in_the_spec():
+    """The spec's [[study.extra]] cells are the protocol's follow-ups of its finished rows, none forgotten."""
+    from imap_rl.report import build_rows, find_runs, follow_ups
+
+    root = Path(__file__).parent.parent / "experiments"
+    names = {c.name for c in StudySpec.from_toml(root / "dense-zoo.toml").cells()}
+    runs, _ = find_runs([root / "dense-zoo"])
+    items = follow_ups(build_rows(runs), runs)
+    assert len(items) >= 9  # every finished row has one
+    for it in items:
+        victim = it["victim"].replace("zoo:", "zoo-").replace("/", "-")
+        wanted = [f"{it['br']}-2M-s{s}" for s in (0, 1) if it["br"]]
+        wanted += [f"{a}-2M-s{it['next_seed']}" for a in it["third_seed"]]
+        missing = [w for w in wanted if f"{it['task']}-{victim}-{w}" not in names]
+        assert not missing, f"{it['task']} {it['victim']}: the spec lacks {missing}"
+
+
+def _row(attack, values, metric="return", victim="zoo:X/hopper"):
+    return Row(
+        "hopper",
+        "observation",
+        0.075,
+        "linf",
+        victim,
+        attack,
+        2_000_000,
+        metric,
+        values,
+        [f"{attack}-{i}" for i in range(len(values))],
+    )
+
+
+def test_follow_ups_are_the_strongest_regulariser_with_br_and_another_seed_where_the_top_two_overlap():
+    from types import SimpleNamespace
+
+    from imap_rl.report import follow_ups
+
+    base = [_row("none", [1000.0]), _row("sc", [500.0, 520.0]), _row("r", [900.0, 950.0]), _row("d", [800.0, 810.0])]
+    base[0].steps = None
+    rows = [*base, _row("sa-rl", [300.0, 600.0]), _row("pc", [400.0, 450.0])]
+    runs = [SimpleNamespace(path=d, config={"seed": int(d.rsplit("-", 1)[1])}) for r in rows for d in r.run_dirs]
+    (it,) = follow_ups(rows, runs)
+    # pc [400, 450] is the strongest regulariser; sa-rl's [300, 600] overlaps it: a third seed of both
+    assert it["br"] == "pc+br" and it["third_seed"] == ["pc", "sa-rl"] and it["next_seed"] == 2
+    apart = [*base, _row("sa-rl", [700.0, 720.0]), _row("pc", [400.0, 450.0]), _row("pc+br", [100.0, 110.0])]
+    assert follow_ups(apart, runs) == []  # BR is in, and pc+br [100, 110] stands clear of pc: nothing more
+    assert follow_ups([r for r in rows if r.attack != "d"], runs) == []  # a row not yet complete has none
+    # a higher ASR is the stronger attack (games: AP-MARL is the baseline)
+    game = [
+        _row(a, v, "asr")
+        for a, v in (
+            ("ap-marl", [0.5, 0.6]),
+            ("sc", [0.9, 0.95]),
+            ("pc", [0.1, 0.2]),
+            ("r", [0.3, 0.3]),
+            ("d", [0.2, 0.2]),
+        )
+    ]
+    (it,) = follow_ups(game, runs)
+    assert it["br"] == "sc+br" and it["third_seed"] == []
 
 
 @pytest.mark.parametrize(

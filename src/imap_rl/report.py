@@ -442,7 +442,69 @@ def _steps_text(b: int | None) -> str:
     return f"{b / 1e6:g}M" if b >= 100_000 else f"{b / 1e3:g}k"
 
 
-def render_markdown(rows: list[Row], unfinished: list[Path]) -> str:
+def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
+    """The next cells of the table protocol, per row whose baseline and four regularisers are all in: its
+    strongest IMAP regulariser with BR (``br``, unless that is in already) and, where the row's two strongest
+    attacks have overlapping seed intervals, another seed of each that has fewer than three (``third_seed``,
+    with ``next_seed`` the first seed number not yet used on the row)."""
+    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS
+
+    seed_of = {str(r.path): int(r.config["seed"]) for r in runs}
+    out: list[dict[str, Any]] = []
+    for group, grows in _groups(rows).items():
+        sign = -1 if grows[0].metric == "asr" else 1  # -1: a higher ASR is the stronger attack
+        for victim, budget, cells in _table(grows)[1]:
+            trained = {a: r for a, r in cells.items() if r.steps is not None and "[" not in a}
+            plain = {a for a in trained if "+" not in a}
+            if budget is None or not set(IMAP_METHODS) <= plain or not plain & set(BLACK_BOX_BASELINES):
+                continue
+            imap_best = min(IMAP_METHODS, key=lambda a: sign * trained[a].mean)
+            first, second = sorted(trained, key=lambda a: sign * trained[a].mean)[:2]
+            a, b = trained[first], trained[second]
+            overlap = a.ci_low <= b.ci_high and b.ci_low <= a.ci_high
+            third = [x for x in (first, second) if overlap and len(trained[x].values) < 3]
+            br = f"{imap_best}+br" if f"{imap_best}+br" not in trained else None
+            if br is None and not third:
+                continue
+            used = [seed_of[d] for r in trained.values() for d in r.run_dirs if d in seed_of]
+            out.append(
+                {
+                    "task": group[0],
+                    "victim": victim,
+                    "steps": budget,
+                    "br": br,
+                    "third_seed": third,
+                    "next_seed": max(used, default=-1) + 1,
+                }
+            )
+    return out
+
+
+def render_follow_ups(items: list[dict[str, Any]]) -> list[str]:
+    """``items`` (:func:`follow_ups`) as ``[[study.extra]]`` tables to paste into the study's spec."""
+    if not items:
+        return []
+    out = [
+        "## Follow-ups",
+        "",
+        "The protocol's next cells for the rows whose baseline and four regularisers are in: the strongest",
+        "regulariser with BR, and another seed of the two strongest attacks where their intervals overlap.",
+        "As `[[study.extra]]` tables for the study's spec:",
+        "",
+        "```toml",
+    ]
+    for it in items:
+        victim = "" if it["victim"].startswith("default (") else f'victims = ["{it["victim"]}"]\n'
+        head = f'[[study.extra]]\ntasks = ["{it["task"]}"]\n{victim}steps = [{it["steps"]}]\n'
+        if it["br"]:
+            out.append(f'{head}attacks = ["{it["br"]}"]\n')
+        if it["third_seed"]:
+            attacks = ", ".join(f'"{a}"' for a in it["third_seed"])
+            out.append(f"{head}attacks = [{attacks}]\nseeds = [{it['next_seed']}]\n")
+    return out + ["```", ""]
+
+
+def render_markdown(rows: list[Row], unfinished: list[Path], follow: list[dict[str, Any]] | None = None) -> str:
     out = [
         "# Attack report",
         "",
@@ -469,6 +531,7 @@ def render_markdown(rows: list[Row], unfinished: list[Path]) -> str:
             ]
             out.append(f"| {victim} | {_steps_text(b)} | " + " | ".join(vals) + " |")
         out.append("")
+    out += render_follow_ups(follow or [])
     if unfinished:
         out += ["Unfinished runs (not in the table):", ""] + [f"- `{p}`" for p in unfinished] + [""]
     return "\n".join(out)
@@ -781,12 +844,13 @@ def report(
         raise ImapError("no finished runs to report" + (f" ({len(unfinished)} unfinished)" if unfinished else ""))
     label_variants(runs)
     rows = build_rows(runs)
+    follow = follow_ups(rows, runs)
     files: dict[str, bytes] = {
-        "table.md": render_markdown(rows, unfinished).encode(),
+        "table.md": render_markdown(rows, unfinished, follow).encode(),
         "table.csv": render_csv(rows).encode(),
         "table.json": (
             json.dumps(
-                {"format": "imap-rl/report", "version": 1, "rows": [r.as_json() for r in rows]},
+                {"format": "imap-rl/report", "version": 1, "rows": [r.as_json() for r in rows], "follow_ups": follow},
                 indent=1,
                 allow_nan=False,
             )
