@@ -61,6 +61,7 @@ def test_fractions_best_target_and_verdicts(tmp_path):
     assert loss["lines"][0]["imap_best"] == "pc+br" and loss["lines"][0]["imap_vs_baseline"] == "loss"
     md = render_markdown(comp)
     assert "| zoo:X/hopper | 2,000,000 |" in md and "410 (41 %) · 500 (25 %)" in md and "not met" in md
+    assert "| win (pc [400, 420] against [700, 720]) |" in md  # the verdict with both seed intervals
 
 
 def test_a_success_reference_with_any_victim_meets_our_sparse_rows_only(tmp_path):

@@ -297,8 +297,20 @@ def _baseline_name(comp: dict[str, Any]) -> str:
     )
 
 
-def _imap_text(ln: dict[str, Any]) -> str:
-    return f"{ln['imap_vs_baseline'] or '–'} ({ln['imap_best']})" if ln["imap_best"] else "–"
+def _imap_text(ln: dict[str, Any], metric: str = "return") -> str:
+    """``win (r [2357, 2420] against [2783, 4231])``: the verdict, IMAP's strongest and both seed intervals."""
+    if not ln["imap_best"]:
+        return "–"
+    if not ln["baseline"]:
+        return f"– ({ln['imap_best']})"
+
+    def interval(a: str) -> str:
+        c = ln["attacks"][a]
+        return f"[{_num(c['ci_low'], metric)}, {_num(c['ci_high'], metric)}]"
+
+    return (
+        f"{ln['imap_vs_baseline']} ({ln['imap_best']} {interval(ln['imap_best'])} against {interval(ln['baseline'])})"
+    )
 
 
 def _summary_text(s: dict[str, Any]) -> str:
@@ -386,7 +398,7 @@ def render_markdown(comp: dict[str, Any]) -> str:
             out.append(
                 f"| {ln['victim']} | {ln['steps']:,} | "
                 + " | ".join(cells)
-                + f" | {best} | {target} | {_imap_text(ln)} |"
+                + f" | {best} | {target} | {_imap_text(ln, metric)} |"
             )
         out.append("")
     out += [f"All {comp['summary']['rows']} rows, IMAP's best against {base}: {_summary_text(comp['summary'])}.", ""]
@@ -423,7 +435,7 @@ def render_html(comp: dict[str, Any]) -> str:
             best = _best_text(ln)
             parts.append(
                 f"<tr><td>{html.escape(ln['victim'])}</td><td>{ln['steps']:,}</td>{tds}"
-                f"<td>{html.escape(best)}</td><td>{html.escape(_imap_text(ln))}</td></tr>"
+                f"<td>{html.escape(best)}</td><td>{html.escape(_imap_text(ln, metric))}</td></tr>"
             )
         parts.append("</table>")
     base = _baseline_name(comp)
