@@ -101,13 +101,18 @@ def test_an_asr_reference_counts_a_higher_asr_as_stronger_and_sets_imap_against_
     def game(attack, values, steps=20_000_000):
         return Row("you-shall-not-pass", "opponent", None, "-", "zoo:ysnp/1", attack, steps, "asr", values, ["d"])
 
-    ours = [game("none", [0.05], None), game("ap-marl", [0.70, 0.72]), game("pc+br", [0.40, 0.45])]
+    ours = [
+        game("none", [0.05], None),
+        game("zoo", [0.99], None),
+        game("ap-marl", [0.70, 0.72]),
+        game("pc+br", [0.40, 0.45]),
+    ]
     (ln,) = compare(ours, load_reference(p))["lines"]
-    assert ln["best"] == "ap-marl" and ln["paper_best"] == "pc+br"  # the highest ASR, not the lowest
+    assert ln["best"] == "ap-marl" and ln["paper_best"] == "pc+br"  # the highest ASR of a trained attack
     assert ln["target_met"] is False  # 0.71 < 0.8, compared as ASRs
     assert ln["attacks"]["ap-marl"]["fraction"] is None  # an ASR is not a fraction of the clean one
     assert ln["baseline"] == "ap-marl" and ln["imap_vs_baseline"] == "loss"
-    ours[2] = game("pc+br", [0.85, 0.9])
+    ours[3] = game("pc+br", [0.85, 0.9])
     (ln,) = compare(ours, load_reference(p))["lines"]
     assert ln["best"] == "pc+br" and ln["target_met"] is True and ln["imap_vs_baseline"] == "win"
     assert "IMAP vs AP-MARL" in render_markdown(compare(ours, load_reference(p)))

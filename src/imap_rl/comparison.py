@@ -37,7 +37,8 @@ from .errors import ImapError
 
 #: IMAP's regularisers (an attack ``pc+br`` counts as IMAP-PC with BR).
 IMAP_METHODS = ("sc", "pc", "r", "d")
-BASELINES = ("none", "random")
+#: The untrained rows of a table: no attack, random ε-noise, a game's zoo opponent.
+BASELINES = ("none", "random", "zoo")
 #: The black-box baseline IMAP is set against, the first present in a row: SA-RL (single agent), AP-MARL (games).
 BLACK_BOX_BASELINES = ("sa-rl", "ap-marl")
 #: A reference row's victim that stands for every victim of its task (a paper's own, unpublished victims).
