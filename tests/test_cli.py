@@ -183,3 +183,11 @@ def test_records_into_a_file_is_one_error_and_writes_nothing(tmp_path):
     p = run("records", str(runs), "--out", str(out))
     assert p.returncode == 2 and p.stderr.strip() == f"error: --out {out} is a file, not a folder", p.stderr
     assert out.read_text() == "not a folder"
+
+
+def test_render_to_a_folder_is_refused_before_the_episode_is_rendered(tmp_path):
+    folder = tmp_path / "clip.gif"
+    folder.mkdir()
+    p = run("render", "--task", "hopper", "--out", str(folder))
+    assert p.returncode == 2 and p.stderr.strip() == f"error: --out {folder} is a folder, not a file", p.stderr
+    assert list(folder.iterdir()) == []

@@ -410,6 +410,7 @@ def render(
         raise ImapError(f"--out must end in .mp4 or .gif, got {out.name}")
     if max_steps < 1 or fps < 1:
         raise ImapError("--max-steps and --fps must be ≥ 1")
+    check_writable(out, "--out")  # before the episode is rendered
     if adversary is not None:
         from .adversary import load_adversary
 
