@@ -148,7 +148,7 @@ def test_importing_the_library_sets_no_environment_variable():
     assert r.stdout.strip() == "[]", r.stdout
 
 
-def test_tasks_lists_every_task_with_its_victims(zoo):
+def test_tasks_lists_every_task_with_its_victims(zoo, tmp_path):
     """`imap-rl tasks --json`: each task's sizes, ε, horizon, score and victims; zoo victims present here unmarked."""
     r = run("tasks", "--json")
     assert r.returncode == 0, r.stderr
@@ -163,8 +163,11 @@ def test_tasks_lists_every_task_with_its_victims(zoo):
     assert {"builtin:hopper", "zoo:PPO/hopper", "zoo:ATLA-PPO/hopper", "zoo:SA-PPO/hopper"} <= set(hopper["victims"])
     assert infos["ant"]["obs_dim"] == 111 and infos["kick-and-defend"]["kind"] == "game"
     assert infos["kick-and-defend"]["eps"] is None and infos["kick-and-defend"]["horizon"] == 500
-    table = run("tasks", env={"COLUMNS": "80"})
+    table = run("tasks", env={"COLUMNS": "80", "IMAP_RL_VICTIMS": str(tmp_path)})
     assert table.returncode == 0 and "kick-and-defend" in table.stdout
+    # a task without a victim here says how to train one (with HER on a goal task)
+    assert "ant-umaze: none here (train one: imap-rl train-victim --task ant-umaze --algo sac --her)" in table.stdout
+    assert "sparse-humanoid: none here (train one: imap-rl train-victim --task sparse-humanoid)" in table.stdout
 
 
 def test_error_lines_print_brackets_in_messages_and_paths_as_they_are(tmp_path):

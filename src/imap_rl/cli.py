@@ -629,7 +629,8 @@ def tasks(
     console.print(table)
     console.print("victims (--victim):", highlight=False)
     for i in infos:  # below the table, so that long specs wrap instead of being cut at 80 columns
-        known = ", ".join(i.victims) or f"none here (train one: imap-rl train-victim --task {i.name})"
+        how = " --algo sac --her" if i.kind == "goal" else ""
+        known = ", ".join(i.victims) or f"none here (train one: imap-rl train-victim --task {i.name}{how})"
         say(f"  {i.name}: {known}")
 
 
