@@ -453,14 +453,14 @@ def test_an_unfinished_cell_moves_to_another_machine_and_resumes_there(tiny_stud
     assert (records / cell.name / "evaluation.json").exists() and not (records / cell.name / "checkpoint.pt").exists()
 
 
-@pytest.mark.parametrize("name", ["dense-zoo", "sparse", "smoke", "ysnp", "walker-methods", "pc-5m"])
+@pytest.mark.parametrize("name", ["dense-zoo", "sparse", "smoke", "ysnp", "walker-methods", "pc-5m", "atla-5m"])
 def test_the_committed_study_specs_expand(name):
     spec = StudySpec.from_toml(Path(__file__).parent.parent / "experiments" / f"{name}.toml")
     cells = spec.cells()
     assert cells and all(c.name == cell_name(c.config) for c in cells)
     if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
         assert len(spec.grid.tasks) * len(spec.grid.victims) * len(spec.grid.attacks) * len(spec.grid.seeds) == 120
-        assert len(cells) == 152 and sum("+br" in c.name for c in cells) == 18
+        assert len(cells) == 156 and sum("+br" in c.name for c in cells) == 20
 
 
 def test_every_follow_up_the_report_lists_for_the_committed_dense_zoo_records_is_in_the_spec():
