@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from typer.testing import CliRunner
 
@@ -32,6 +33,17 @@ def test_auto_runs_the_portfolio_names_the_strongest_and_resumes(tmp_path):
     again = run("attack", "--method", "auto", "--steps", "4096", "--run-dir", str(out), *SMALL)
     assert again.exit_code == 0 and json.loads((out / "portfolio.json").read_text())["ranking"] == ranking
     assert portfolio_for("you-shall-not-pass") == GAME_PORTFOLIO
+
+
+def test_the_portfolio_is_one_of_the_committed_tables_best_pairs():
+    """PORTFOLIO is chosen from the robust zoo table: its pair falls short of each row's strongest attack by a
+    summed shortfall within one point of the best pair's, and it holds the best single attack."""
+    comparison = Path(__file__).parent.parent / "experiments" / "dense-zoo" / "report" / "comparison.json"
+    choice = json.loads(comparison.read_text())["attack_choice"]
+    pairs = {tuple(sorted(p["attacks"])): p["sum"] for p in choice["pair"]}
+    assert len(choice["rows"]) >= 10 and len(pairs) == 10
+    assert pairs[tuple(sorted(PORTFOLIO))] <= min(pairs.values()) + 1.0
+    assert choice["single"][0]["attacks"][0] in PORTFOLIO
 
 
 def test_auto_refusals_are_one_error_line_and_write_nothing(tmp_path):

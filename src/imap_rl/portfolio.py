@@ -6,12 +6,14 @@ study in the run directory (``RUN_DIR/runs/<cell>``, resumable like any study: t
 continues), evaluates each, and names the strongest — the lowest victim return (sparse tasks: success;
 games: the highest ASR). ``RUN_DIR/portfolio.json`` records the ranking; ``imap-rl report RUN_DIR`` draws it.
 
-Why these attacks: on the robust zoo table (``docs/results.md``, "The robust zoo", "Which attack to try first")
-no regulariser is the strongest on every row; IMAP-PC is the one whose shortfall from each row's strongest attack
-is smallest summed over the rows measured, and SA-RL is level with it on most rows and fails on other victims
-(PPO Walker2d: SA-RL 56 %, IMAP-PC 14 % of the clean return), so the pair covers more victims than either
-alone. In games IMAP-PC+BR learns first and AP-MARL ends ahead at 20M (``docs/results.md``, "YouShallNotPass"),
-so both are run.
+Why these attacks: the robust zoo table (``experiments/dense-zoo/report/comparison.md``, "Which attack to try
+first"; ``docs/results.md``) measures, for each attack and each pair, how far it falls short of each row's strongest
+attack (in points of the victim's clean return), summed over the rows with SA-RL and all four regularisers. No attack
+is the strongest on every row. IMAP-PC is the best single attack (43 points over 10 rows) and IMAP-PC with IMAP-R the
+best pair with it (15 points, at most 10 on a row; IMAP-R with IMAP-D is level at 15, IMAP-PC with SA-RL 34): IMAP-R
+is strongest where IMAP-PC is weak (ATLA-PPO HalfCheetah, PPO Walker2d). The test suite holds :data:`PORTFOLIO` to
+the committed table's best pairs. In games IMAP-PC+BR learns first and AP-MARL ends ahead at 20M
+(``docs/results.md``, "YouShallNotPass"), so both are run.
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ from .config import AttackConfig
 from .errors import ImapError
 from .io import atomic_write_json
 
-PORTFOLIO: tuple[str, ...] = ("pc", "sa-rl")
-"""Single-agent tasks: IMAP-PC and SA-RL, half the budget each."""
+PORTFOLIO: tuple[str, ...] = ("pc", "r")
+"""Single-agent tasks: IMAP-PC and IMAP-R, half the budget each."""
 GAME_PORTFOLIO: tuple[str, ...] = ("pc+br", "ap-marl")
 """Games: IMAP-PC+BR and AP-MARL, half the budget each."""
 _CELL = ("task", "victim", "method", "schedule", "seed", "steps")
