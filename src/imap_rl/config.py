@@ -33,7 +33,7 @@ class AttackConfig:
     calls: also a :class:`~imap_rl.victims.Victim` object."""
     method: str = "pc"
     """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d; on the command line also auto (a short
-    portfolio sharing --steps: IMAP-PC and SA-RL, games IMAP-PC+BR and AP-MARL; the strongest is reported)."""
+    portfolio sharing --steps: IMAP-PC and IMAP-R, games IMAP-PC+BR and AP-MARL; the strongest is reported)."""
     schedule: str = "const"
     """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
     advantage_units: str = "raw"
