@@ -62,6 +62,10 @@ def test_fractions_best_target_and_verdicts(tmp_path):
     md = render_markdown(comp)
     assert "| zoo:X/hopper | 2,000,000 |" in md and "410 (41 %) · 500 (25 %)" in md and "not met" in md
     assert "| win (pc [400, 420] against [700, 720]) |" in md  # the verdict with both seed intervals
+    assert "The one row, IMAP's best against SA-RL: wins 1, ties 0, losses 0 (of 1)" in md
+    # a row without the baseline (one attack at another budget) has no verdict, and the summary says so
+    lone = render_markdown(compare([row("none", [1000.0], None), row("pc", [400.0], 5_000_000)], ref))
+    assert "The one row, IMAP's best against the baseline: none (no row has both); target met on 0 of 1" in lone
 
 
 def test_a_success_reference_with_any_victim_meets_our_sparse_rows_only(tmp_path):

@@ -316,10 +316,12 @@ def _imap_text(ln: dict[str, Any], metric: str = "return") -> str:
 
 def _summary_text(s: dict[str, Any]) -> str:
     v = s["imap_vs_baseline"]
-    return (
-        f"wins {v['win']}, ties {v['tie']}, losses {v['loss']} (of {sum(v.values())}); "
-        f"target met on {s['target_met']} of {s['target_rows']}"
+    verdicts = (
+        f"wins {v['win']}, ties {v['tie']}, losses {v['loss']} (of {sum(v.values())})"
+        if sum(v.values())
+        else "none (no row has both)"
     )
+    return f"{verdicts}; target met on {s['target_met']} of {s['target_rows']}"
 
 
 def _family_rows(comp: dict[str, Any]) -> list[list[str]]:
@@ -402,7 +404,9 @@ def render_markdown(comp: dict[str, Any]) -> str:
                 + f" | {best} | {target} | {_imap_text(ln, metric)} |"
             )
         out.append("")
-    out += [f"All {comp['summary']['rows']} rows, IMAP's best against {base}: {_summary_text(comp['summary'])}.", ""]
+    n = comp["summary"]["rows"]
+    rows_text = "The one row" if n == 1 else f"All {n} rows"
+    out += [f"{rows_text}, IMAP's best against {base}: {_summary_text(comp['summary'])}.", ""]
     families = _family_rows(comp)
     if families:
         out += ["| victims | rows | IMAP vs " + base + " (win / tie / loss) | target met |", "|---|---|---|---|"]
