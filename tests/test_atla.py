@@ -57,13 +57,20 @@ def _fake_atla_checkpoint(tmp_path, policy_model, obs_dim: int = 4) -> bytes:
     return path.read_bytes()
 
 
-def test_lstm_checkpoint_matches_torch_lstm(tmp_path):
-    torch.manual_seed(0)
-    emb, lstm, out = torch.nn.Linear(4, 6), torch.nn.LSTM(6, 5, batch_first=True), torch.nn.Linear(5, 2)
+def _lstm_policy(obs_dim, emb_dim, hidden, act_dim):
+    """Torch modules of an ATLA LSTM policy (embedding, LSTM, output) and its checkpoint's state dict."""
+    emb, lstm = torch.nn.Linear(obs_dim, emb_dim), torch.nn.LSTM(emb_dim, hidden, batch_first=True)
+    out = torch.nn.Linear(hidden, act_dim)
     sd = OrderedDict({f"embedding_layer.{k}": v for k, v in emb.state_dict().items()})
     sd.update({f"lstm.{k}": v for k, v in lstm.state_dict().items()})
     sd.update({f"output_layer.{k}": v for k, v in out.state_dict().items()})
-    sd["log_stdev"] = torch.zeros(2)
+    sd["log_stdev"] = torch.zeros(act_dim)
+    return emb, lstm, out, sd
+
+
+def test_lstm_checkpoint_matches_torch_lstm(tmp_path):
+    torch.manual_seed(0)
+    emb, lstm, out, sd = _lstm_policy(4, 6, 5, 2)
     victim = victim_from_checkpoint(load_checkpoint(_fake_atla_checkpoint(tmp_path, sd)), "fake")
     assert isinstance(victim, LstmVictim)
     seq = torch.randn(3, 7, 4)  # 3 envs, 7 steps
@@ -109,11 +116,7 @@ def test_an_attacked_lstm_victim_keeps_its_memory_through_each_episode_and_start
     from imap_rl.threats.single_agent import SingleAgentThreat
 
     torch.manual_seed(1)
-    emb, lstm, out_layer = torch.nn.Linear(11, 8), torch.nn.LSTM(8, 8, batch_first=True), torch.nn.Linear(8, 3)
-    sd = OrderedDict({f"embedding_layer.{k}": v for k, v in emb.state_dict().items()})
-    sd.update({f"lstm.{k}": v for k, v in lstm.state_dict().items()})
-    sd.update({f"output_layer.{k}": v for k, v in out_layer.state_dict().items()})
-    sd["log_stdev"] = torch.zeros(3)
+    emb, lstm, out_layer, sd = _lstm_policy(11, 8, 8, 3)
     victim = victim_from_checkpoint(load_checkpoint(_fake_atla_checkpoint(tmp_path, sd, obs_dim=11)), "fake")
     inputs, actions, act = [], [], victim.act
 
