@@ -105,13 +105,13 @@ def _fraction(value: float | None, clean: float | None, metric: str) -> float | 
     return value / clean
 
 
-def _sign(metric: str) -> int:
+def stronger_sign(metric: str) -> int:
     """+1 where a lower victim score is a stronger attack (return, success), −1 where higher is (ASR)."""
     return -1 if metric == "asr" else 1
 
 
 def _strongest(scores: dict[str, float], metric: str) -> str | None:
-    return min(scores, key=lambda a: _sign(metric) * scores[a]) if scores else None
+    return min(scores, key=lambda a: stronger_sign(metric) * scores[a]) if scores else None
 
 
 def _family(victim: str) -> str:
@@ -132,7 +132,7 @@ def _verdict(imap: Any, base: Any, clean: float | None, metric: str) -> str:
 def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
     """The comparison of our report rows (:class:`imap_rl.report.Row`) with ``ref`` (JSON-ready)."""
     metric = ref.metric
-    sign = _sign(metric)
+    sign = stronger_sign(metric)
     lines = []
     rows = [r for r in rows if r.metric == metric]  # a return is never set beside a success rate
     keys = sorted({(r.task, r.victim, r.steps) for r in rows if r.steps is not None})
@@ -238,7 +238,7 @@ def attack_choice(lines: list[dict[str, Any]], metric: str = "return") -> dict[s
         key = "mean" if metric == "asr" else "fraction"
         if any(ln["attacks"][a][key] is None for a in plain):
             continue
-        score = {a: _sign(metric) * 100 * ln["attacks"][a][key] for a in plain}
+        score = {a: stronger_sign(metric) * 100 * ln["attacks"][a][key] for a in plain}
         top = min(score.values())
         counted.append((ln, {a: v - top for a, v in score.items()}))
     if not counted:

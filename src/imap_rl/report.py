@@ -447,12 +447,12 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
     strongest IMAP regulariser with BR (``br``, unless that is in already) and, where the row's two strongest
     attacks have overlapping seed intervals, another seed of each that has fewer than three (``third_seed``,
     with ``next_seed`` the first seed number not yet used on the row)."""
-    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS
+    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign
 
     seed_of = {str(r.path): int(r.config["seed"]) for r in runs}
     out: list[dict[str, Any]] = []
     for group, grows in _groups(rows).items():
-        sign = -1 if grows[0].metric == "asr" else 1  # -1: a higher ASR is the stronger attack
+        sign = stronger_sign(grows[0].metric)
         for victim, budget, cells in _table(grows)[1]:
             trained = {a: r for a, r in cells.items() if r.steps is not None and "[" not in a}
             plain = {a for a in trained if "+" not in a}
