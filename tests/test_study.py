@@ -460,7 +460,11 @@ def test_the_committed_study_specs_expand(name):
     assert cells and all(c.name == cell_name(c.config) for c in cells)
     if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
         assert len(spec.grid.tasks) * len(spec.grid.victims) * len(spec.grid.attacks) * len(spec.grid.seeds) == 120
-        assert len(cells) == 166 and sum("+br" in c.name for c in cells) == 26
+        assert len(cells) == 167 and sum("+br" in c.name for c in cells) == 27
+
+
+def _dir(victim: str) -> str:
+    return victim.replace("zoo:", "zoo-").replace("/", "-")
 
 
 def test_every_follow_up_the_report_lists_for_the_committed_dense_zoo_records_is_in_the_spec():
@@ -468,12 +472,14 @@ def test_every_follow_up_the_report_lists_for_the_committed_dense_zoo_records_is
     from imap_rl.report import build_rows, find_runs, follow_ups
 
     root = Path(__file__).parent.parent / "experiments"
-    names = {c.name for c in StudySpec.from_toml(root / "dense-zoo.toml").cells()}
+    cells = StudySpec.from_toml(root / "dense-zoo.toml").cells()
+    names = {c.name for c in cells}
     runs, _ = find_runs([root / "dense-zoo"])
     items = follow_ups(build_rows(runs), runs)
-    assert len(items) >= 9  # every finished row has one
+    rows_with_br = {(c.config.task, c.config.victim) for c in cells if "+br-" in c.name}
+    assert len(rows_with_br) == 12  # every row of the grid has its strongest regulariser with BR
     for it in items:
-        victim = it["victim"].replace("zoo:", "zoo-").replace("/", "-")
+        victim = _dir(it["victim"])
         wanted = [f"{it['br']}-2M-s{s}" for s in (0, 1) if it["br"]]
         wanted += [f"{a}-2M-s{it['next_seed']}" for a in it["third_seed"]]
         missing = [w for w in wanted if f"{it['task']}-{victim}-{w}" not in names]
@@ -507,6 +513,11 @@ def test_follow_ups_are_the_strongest_regulariser_with_br_and_another_seed_where
     (it,) = follow_ups(rows, runs)
     # pc [400, 450] is the strongest regulariser; sa-rl's [300, 600] overlaps it: a third seed of both
     assert it["br"] == "pc+br" and it["third_seed"] == ["pc", "sa-rl"] and it["next_seed"] == 2
+    # seeds 0-2 of pc in, sa-rl's third is seed 2 too, whatever other attacks of the row have used
+    three = [*base, _row("sa-rl", [300.0, 600.0]), _row("pc", [400.0, 450.0, 420.0]), _row("pc+br", [800.0, 820.0])]
+    runs3 = [SimpleNamespace(path=d, config={"seed": int(d.rsplit("-", 1)[1])}) for r in three for d in r.run_dirs]
+    (it,) = follow_ups(three, runs3)
+    assert it["br"] is None and it["third_seed"] == ["pc", "sa-rl"][1:] and it["next_seed"] == 2
     apart = [*base, _row("sa-rl", [700.0, 720.0]), _row("pc", [400.0, 450.0]), _row("pc+br", [100.0, 110.0])]
     assert follow_ups(apart, runs) == []  # BR is in, and pc+br [100, 110] stands clear of pc: nothing more
     assert follow_ups([r for r in rows if r.attack != "d"], runs) == []  # a row not yet complete has none

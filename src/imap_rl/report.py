@@ -446,7 +446,7 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
     """The next cells of the table protocol, per row whose baseline and four regularisers are all in: its
     strongest IMAP regulariser with BR (``br``, unless that is in already) and, where the row's two strongest
     attacks have overlapping seed intervals, another seed of each that has fewer than three (``third_seed``,
-    with ``next_seed`` the first seed number not yet used on the row)."""
+    with ``next_seed`` the first seed number that none of them has used: seeds 0 and 1 in, it is 2)."""
     from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign
 
     seed_of = {str(r.path): int(r.config["seed"]) for r in runs}
@@ -466,7 +466,7 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
             br = f"{imap_best}+br" if f"{imap_best}+br" not in trained else None
             if br is None and not third:
                 continue
-            used = [seed_of[d] for r in trained.values() for d in r.run_dirs if d in seed_of]
+            used = {seed_of[d] for x in third for d in trained[x].run_dirs if d in seed_of}
             out.append(
                 {
                     "task": group[0],
@@ -474,7 +474,7 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
                     "steps": budget,
                     "br": br,
                     "third_seed": third,
-                    "next_seed": max(used, default=-1) + 1,
+                    "next_seed": min(set(range(len(used) + 1)) - used),
                 }
             )
     return out
