@@ -501,6 +501,12 @@ def _row(attack, values, metric="return", victim="zoo:X/hopper"):
     )
 
 
+def _runs(rows):
+    from types import SimpleNamespace
+
+    return [SimpleNamespace(path=d, config={"seed": int(d.rsplit("-", 1)[1])}) for r in rows for d in r.run_dirs]
+
+
 def test_follow_ups_are_the_strongest_regulariser_with_br_and_another_seed_where_the_top_two_overlap():
     from types import SimpleNamespace
 
@@ -515,9 +521,15 @@ def test_follow_ups_are_the_strongest_regulariser_with_br_and_another_seed_where
     assert it["br"] == "pc+br" and it["third_seed"] == ["pc", "sa-rl"] and it["next_seed"] == 2
     # seeds 0-2 of pc in, sa-rl's third is seed 2 too, whatever other attacks of the row have used
     three = [*base, _row("sa-rl", [300.0, 600.0]), _row("pc", [400.0, 450.0, 420.0]), _row("pc+br", [800.0, 820.0])]
-    runs3 = [SimpleNamespace(path=d, config={"seed": int(d.rsplit("-", 1)[1])}) for r in three for d in r.run_dirs]
-    (it,) = follow_ups(three, runs3)
+    (it,) = follow_ups(three, _runs(three))
     assert it["br"] is None and it["third_seed"] == ["pc", "sa-rl"][1:] and it["next_seed"] == 2
+    # sc's third seed brings it level with pc, whose BR is in: BR is not asked for again, of sc
+    level = [base[0], _row("sc", [380.0, 420.0, 440.0]), *base[2:], _row("sa-rl", [700.0, 720.0])]
+    level += [_row("pc", [400.0, 450.0, 430.0]), _row("pc+br", [600.0, 610.0])]
+    assert follow_ups(level, _runs(level)) == []
+    # the two strongest closer than 1 % of the clean return (10 of 1000) are level: no third seed
+    tied = [*base, _row("sa-rl", [300.0, 320.0]), _row("pc", [305.0, 318.0]), _row("pc+br", [600.0, 610.0])]
+    assert follow_ups(tied, _runs(tied)) == []
     apart = [*base, _row("sa-rl", [700.0, 720.0]), _row("pc", [400.0, 450.0]), _row("pc+br", [100.0, 110.0])]
     assert follow_ups(apart, runs) == []  # BR is in, and pc+br [100, 110] stands clear of pc: nothing more
     assert follow_ups([r for r in rows if r.attack != "d"], runs) == []  # a row not yet complete has none

@@ -442,28 +442,41 @@ def _steps_text(b: int | None) -> str:
     return f"{b / 1e6:g}M" if b >= 100_000 else f"{b / 1e3:g}k"
 
 
+def _overlap(a: Row, b: Row) -> bool:
+    return a.ci_low <= b.ci_high and b.ci_low <= a.ci_high
+
+
 def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
     """The next cells of the table protocol, per row whose baseline and four regularisers are all in: its
-    strongest IMAP regulariser with BR (``br``, unless that is in already) and, where the row's two strongest
-    attacks have overlapping seed intervals, another seed of each that has fewer than three (``third_seed``,
-    with ``next_seed`` the first seed number that none of them has used: seeds 0 and 1 in, it is 2)."""
-    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign
+    strongest IMAP regulariser with BR (``br``) and, where the row's two strongest attacks have overlapping
+    seed intervals, another seed of each that has fewer than three (``third_seed``, with ``next_seed`` the
+    first seed number that none of them has used: seeds 0 and 1 in, it is 2).
+
+    Two attacks whose means are closer than the comparison's tie level (1 % of the clean score) are level
+    whatever their seeds: they get no third seed, and BR is not asked for again of a regulariser level with
+    one whose BR cells are in. So a third seed that reorders level attacks does not start a chase."""
+    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, TIE_FRACTION, stronger_sign
 
     seed_of = {str(r.path): int(r.config["seed"]) for r in runs}
     out: list[dict[str, Any]] = []
     for group, grows in _groups(rows).items():
-        sign = stronger_sign(grows[0].metric)
+        metric = grows[0].metric
+        sign = stronger_sign(metric)
         for victim, budget, cells in _table(grows)[1]:
             trained = {a: r for a, r in cells.items() if r.steps is not None and "[" not in a}
             plain = {a for a in trained if "+" not in a}
             if budget is None or not set(IMAP_METHODS) <= plain or not plain & set(BLACK_BOX_BASELINES):
                 continue
+            clean = cells["none"].mean if "none" in cells and metric != "asr" else 1.0
+            tie = TIE_FRACTION * abs(clean)
             imap_best = min(IMAP_METHODS, key=lambda a: sign * trained[a].mean)
             first, second = sorted(trained, key=lambda a: sign * trained[a].mean)[:2]
             a, b = trained[first], trained[second]
-            overlap = a.ci_low <= b.ci_high and b.ci_low <= a.ci_high
-            third = [x for x in (first, second) if overlap and len(trained[x].values) < 3]
-            br = f"{imap_best}+br" if f"{imap_best}+br" not in trained else None
+            undecided = _overlap(a, b) and abs(a.mean - b.mean) >= tie
+            third = [x for x in (first, second) if undecided and len(trained[x].values) < 3]
+            best = trained[imap_best]
+            level = [x for x in IMAP_METHODS if _overlap(trained[x], best) or abs(trained[x].mean - best.mean) < tie]
+            br = None if any(f"{x}+br" in trained for x in level) else f"{imap_best}+br"
             if br is None and not third:
                 continue
             used = {seed_of[d] for x in third for d in trained[x].run_dirs if d in seed_of}
