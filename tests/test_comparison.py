@@ -195,7 +195,7 @@ def test_report_of_the_committed_dense_zoo_records_sets_the_paper_beside_them(tm
     comp = json.loads((tmp_path / "comparison.json").read_text())
     hopper = next(ln for ln in comp["lines"] if ln["victim"] == "zoo:ATLA-PPO/hopper")
     assert hopper["paper_clean"] == 2559 and hopper["attacks"]["pc"]["paper_mean"] == 639
-    assert hopper["attacks"]["pc"]["seeds"] >= 2 and 0 < hopper["attacks"]["pc"]["fraction"] < 1
+    assert hopper["attacks"]["pc"]["seeds"] == 3 and 0 < hopper["attacks"]["pc"]["fraction"] < 1
     page = (tmp_path / "index.html").read_text()
     assert "Beside the reference" in page and "Which attack to try first" in page and "zoo:ATLA-PPO" in page
     assert comp["attack_choice"]["rows"] and comp["by_family"]["zoo:SA-PPO"]["rows"] >= 3

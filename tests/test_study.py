@@ -508,21 +508,19 @@ def _runs(rows):
 
 
 def test_follow_ups_are_the_strongest_regulariser_with_br_and_another_seed_where_the_top_two_overlap():
-    from types import SimpleNamespace
-
     from imap_rl.report import follow_ups
 
     base = [_row("none", [1000.0]), _row("sc", [500.0, 520.0]), _row("r", [900.0, 950.0]), _row("d", [800.0, 810.0])]
     base[0].steps = None
     rows = [*base, _row("sa-rl", [300.0, 600.0]), _row("pc", [400.0, 450.0])]
-    runs = [SimpleNamespace(path=d, config={"seed": int(d.rsplit("-", 1)[1])}) for r in rows for d in r.run_dirs]
+    runs = _runs(rows)
     (it,) = follow_ups(rows, runs)
     # pc [400, 450] is the strongest regulariser; sa-rl's [300, 600] overlaps it: a third seed of both
     assert it["br"] == "pc+br" and it["third_seed"] == ["pc", "sa-rl"] and it["next_seed"] == 2
     # seeds 0-2 of pc in, sa-rl's third is seed 2 too, whatever other attacks of the row have used
     three = [*base, _row("sa-rl", [300.0, 600.0]), _row("pc", [400.0, 450.0, 420.0]), _row("pc+br", [800.0, 820.0])]
     (it,) = follow_ups(three, _runs(three))
-    assert it["br"] is None and it["third_seed"] == ["pc", "sa-rl"][1:] and it["next_seed"] == 2
+    assert it["br"] is None and it["third_seed"] == ["sa-rl"] and it["next_seed"] == 2
     # sc's third seed brings it level with pc, whose BR is in: BR is not asked for again, of sc
     level = [base[0], _row("sc", [380.0, 420.0, 440.0]), *base[2:], _row("sa-rl", [700.0, 720.0])]
     level += [_row("pc", [400.0, 450.0, 430.0]), _row("pc+br", [600.0, 610.0])]

@@ -119,9 +119,14 @@ def _family(victim: str) -> str:
     return victim.rsplit("/", 1)[0]
 
 
+def tie_level(clean: float | None, metric: str) -> float:
+    """How close two means are level whatever their seeds: :data:`TIE_FRACTION` of the clean score (of 1, an ASR)."""
+    return TIE_FRACTION * (1.0 if metric == "asr" or clean is None else abs(clean))
+
+
 def _verdict(imap: Any, base: Any, clean: float | None, metric: str) -> str:
     """IMAP's strongest against the baseline: ``win``/``loss`` where the seed intervals are apart, else ``tie``."""
-    level = TIE_FRACTION * (1.0 if metric == "asr" or clean is None else abs(clean))
+    level = tie_level(clean, metric)
     if abs(imap.mean - base.mean) < level:
         return "tie"  # apart by less than 1 % of the clean score: level whatever the intervals
     lo, hi = (imap.ci_low, imap.ci_high) if metric != "asr" else (-imap.ci_high, -imap.ci_low)

@@ -455,7 +455,7 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
     Two attacks whose means are closer than the comparison's tie level (1 % of the clean score) are level
     whatever their seeds: they get no third seed, and BR is not asked for again of a regulariser level with
     one whose BR cells are in. So a third seed that reorders level attacks does not start a chase."""
-    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, TIE_FRACTION, stronger_sign
+    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign, tie_level
 
     seed_of = {str(r.path): int(r.config["seed"]) for r in runs}
     out: list[dict[str, Any]] = []
@@ -467,8 +467,7 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
             plain = {a for a in trained if "+" not in a}
             if budget is None or not set(IMAP_METHODS) <= plain or not plain & set(BLACK_BOX_BASELINES):
                 continue
-            clean = cells["none"].mean if "none" in cells and metric != "asr" else 1.0
-            tie = TIE_FRACTION * abs(clean)
+            tie = tie_level(cells["none"].mean if "none" in cells else None, metric)
             imap_best = min(IMAP_METHODS, key=lambda a: sign * trained[a].mean)
             first, second = sorted(trained, key=lambda a: sign * trained[a].mean)[:2]
             a, b = trained[first], trained[second]
