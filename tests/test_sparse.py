@@ -1,4 +1,4 @@
-"""Sparse locomotion tasks: a goal over a dense task, success as the victim's score, 1 − success as r_ex."""
+"""Sparse locomotion tasks: a goal over a dense task, success as the victim's score, −success as r_ex."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def test_reaching_the_goal_ends_the_episode_and_the_adversary_reward():
         out = threat.step_slots(zero, active)
         x = np.array([e.unwrapped.data.qpos[0] for e in threat.envs])
         np.testing.assert_array_equal(out.victim_won, x >= 0.4)
-        np.testing.assert_array_equal(out.reward, 1.0 - (x >= 0.4))
+        np.testing.assert_array_equal(out.reward, -1.0 * (x >= 0.4))
         if out.victim_won.any():
             assert out.terminated[out.victim_won].all() and not out.adversary_won[out.victim_won].any()
             break

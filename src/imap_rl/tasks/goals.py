@@ -8,7 +8,7 @@ space: the goal the victim is told as well as its own state. The adversary sees 
 
 An episode ends when the environment reports success (``info["success"]``, Fetch: ``info["is_success"]``;
 the mazes run with ``continuing_task=False``) or at the time limit; the victim is scored by its success
-rate and the adversary's black-box reward is ``1 − success`` per step, as on the sparse locomotion tasks.
+rate and the adversary's black-box reward is ``−success`` per step, as on the sparse locomotion tasks.
 A maze victim is trained by HER on the maze's continuing form, where the goal does not end the episode
 (:meth:`GoalTask.make_her_env` says why).
 
@@ -123,7 +123,7 @@ class GoalTask(Task):
 
     @staticmethod
     def forward_velocity(info: dict[str, Any]) -> float:
-        return 0.0  # unused: the adversary's reward is 1 − success
+        return 0.0  # unused: the adversary's reward is −success
 
 
 def _joint_width(model: Any, joint_id: int) -> int:

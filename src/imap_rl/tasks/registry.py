@@ -9,7 +9,8 @@
   ``r_ex = vel_coef·vx + alive_coef`` per step.
 * A sparse task (``sparse-hopper`` …) is a :class:`Goal` over a dense task: the episode ends when
   the victim reaches it (or falls), after at most 500 steps; the victim is scored by success (1/0)
-  and the adversary's extrinsic reward is ``1 − success`` per step (the authors' code). Every victim
+  and the adversary's extrinsic reward is ``−success`` per step (the paper's ``−r̂_E``; docs/design.md says
+  why not the authors' ``1 − success``). Every victim
   of the dense task serves its sparse task unchanged.
 """
 

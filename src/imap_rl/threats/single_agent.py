@@ -11,7 +11,8 @@ at episode starts. The adversary's extrinsic reward is the task's black-box surr
 victim failure (``white_box=True`` uses the negated victim reward instead, labelled so).
 
 On a sparse task (a :class:`~imap_rl.tasks.Goal`) an episode also ends when the victim reaches
-the goal; the adversary's black-box reward is then ``1 − success`` per step, and each episode
+the goal; the adversary's black-box reward is then ``−success`` per step (−1 at the step the victim
+reaches it, 0 otherwise: the paper's ``−r̂_E``), and each episode
 records whether the victim succeeded (``victim_won``) or not (``adversary_won``: it fell or ran
 out of time).
 """
@@ -121,7 +122,7 @@ class SingleAgentThreat(SlotThreat):
             return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, none, none)
         success = self._reached(idx, x) & active
         term |= success
-        reward = -vic_reward if self.white_box else (1.0 - success) * active
+        reward = -vic_reward if self.white_box else np.where(success, -1.0, 0.0)
         return SlotStep(self._obs, self._vobs, reward, vic_reward, term, trunc, success, (term | trunc) & ~success)
 
     def _reached(self, idx: np.ndarray, x: np.ndarray) -> np.ndarray:
