@@ -574,3 +574,23 @@ def test_a_record_of_the_wrong_shape_is_one_error_naming_its_file_and_nothing_is
     with pytest.raises(ImapError, match=f"{file}.*{message}|{message}"):
         report([tmp_path / "runs"], tmp_path / "out", videos=False, plots=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_row_where_no_attack_moves_the_victim_has_no_bold_cell():
+    from imap_rl.report import render_markdown
+
+    def row(attack, values, metric):
+        r = _row(attack, values, metric)
+        r.steps = None if attack in ("none", "random") else r.steps
+        return r
+
+    def bold(rows):
+        line = next(ln for ln in render_markdown(rows, []).splitlines() if ln.startswith("| zoo:X/hopper |"))
+        return [cell.strip() for cell in line.split("|") if "**" in cell]
+
+    still = [row("none", [1.0], "success"), row("random", [1.0], "success"), row("sa-rl", [1.0, 1.0], "success")]
+    assert bold(still) == []  # every attack leaves the victim at its goal: nothing is the strongest
+    moved = [*still, row("r", [0.0, 1.0], "success")]
+    assert len(bold(moved)) == 1 and bold(moved)[0].startswith("**0.5 ")
+    game = [row("none", [0.01], "asr"), row("ap-marl", [0.6, 0.7], "asr"), row("pc", [0.2, 0.3], "asr")]
+    assert len(bold(game)) == 1 and bold(game)[0].startswith("**0.6 ")  # the higher ASR

@@ -420,11 +420,16 @@ def _table(rows: list[Row]) -> tuple[list[str], list[tuple[str, int | None, dict
 
 
 def _best(cells: dict[str, Row], metric: str) -> str | None:
+    """The row's strongest attack; None when no attack moved the victim from where ``none`` leaves it (a row
+    where every attack ties with no attack has nothing to bold)."""
     attacks = {k: r for k, r in cells.items() if k != "none"}
     if not attacks:
         return None
-    pick = max if metric == "asr" else min
-    return pick(attacks, key=lambda k: attacks[k].mean)
+    sign = -1.0 if metric == "asr" else 1.0  # a lower return or success, a higher ASR, is the stronger attack
+    best = min(attacks, key=lambda k: sign * attacks[k].mean)
+    if "none" in cells and sign * attacks[best].mean >= sign * cells["none"].mean:
+        return None
+    return best
 
 
 def _fmt(row: Row, pct: bool) -> str:
@@ -522,7 +527,8 @@ def render_markdown(rows: list[Row], unfinished: list[Path], follow: list[dict[s
         "",
         "Mean over seeds of the victim's mean evaluation return (sparse tasks: success rate; games: ASR), "
         "with a percentile-bootstrap "
-        "95 % interval over seeds in brackets; **bold**: the strongest attack of the row. "
+        "95 % interval over seeds in brackets; **bold**: the strongest attack of the row (none where no attack "
+        "moves the victim). "
         "`none` is the victim with no attack.",
         "",
     ]
