@@ -10,8 +10,7 @@
 * A sparse task (``sparse-hopper`` …) is a :class:`Goal` over a dense task: the episode ends when
   the victim reaches it (or falls), after at most 500 steps; the victim is scored by success (1/0)
   and the adversary's extrinsic reward is ``−success`` per step (the paper's ``−r̂_E``; docs/design.md says
-  why not the authors' ``1 − success``). Every victim
-  of the dense task serves its sparse task unchanged.
+  why not the authors' ``1 − success``). Every victim of the dense task serves its sparse task unchanged.
 """
 
 from __future__ import annotations
