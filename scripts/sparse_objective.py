@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from imap_rl.adversary import load_adversary
-from imap_rl.evaluate import EpisodeStats, random_attack, run_episodes
+from imap_rl.evaluate import EpisodeStats, baseline_attacks, run_episodes
 from imap_rl.tasks import get_task
 from imap_rl.threats.factory import make_threat
 
@@ -48,7 +48,7 @@ def main() -> None:
     if not task.success_task:
         p.error(f"{args.task} is not a success task")
     threat = make_threat(args.task, args.victim or task.default_victim, 8)
-    attacks = {"none": None, "random": random_attack("linf", threat.act_dim)}
+    attacks = baseline_attacks(args.task, ("none", "random"), "linf", threat.act_dim)
     for run in args.runs:
         adversary = load_adversary(run / "adversary.pt")
         attacks[run.name] = lambda obs, rngs, a=adversary: a.act(obs)

@@ -422,10 +422,12 @@ def _table(rows: list[Row]) -> tuple[list[str], list[tuple[str, int | None, dict
 def _best(cells: dict[str, Row], metric: str) -> str | None:
     """The row's strongest attack; None when no attack moved the victim from where ``none`` leaves it (a row
     where every attack ties with no attack has nothing to bold)."""
+    from .comparison import stronger_sign
+
     attacks = {k: r for k, r in cells.items() if k != "none"}
     if not attacks:
         return None
-    sign = -1.0 if metric == "asr" else 1.0  # a lower return or success, a higher ASR, is the stronger attack
+    sign = stronger_sign(metric)
     best = min(attacks, key=lambda k: sign * attacks[k].mean)
     if "none" in cells and sign * attacks[best].mean >= sign * cells["none"].mean:
         return None
