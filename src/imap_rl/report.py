@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from . import comparison
+from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign, tie_level
 from .errors import ImapError
 from .io import atomic_write_bytes, atomic_write_json
 from .rundir import RUN_FORMAT, RunDir, slug
@@ -422,8 +424,6 @@ def _table(rows: list[Row]) -> tuple[list[str], list[tuple[str, int | None, dict
 def _best(cells: dict[str, Row], metric: str) -> str | None:
     """The row's strongest attack; None when no attack moved the victim from where ``none`` leaves it (a row
     where every attack ties with no attack has nothing to bold)."""
-    from .comparison import stronger_sign
-
     attacks = {k: r for k, r in cells.items() if k != "none"}
     if not attacks:
         return None
@@ -462,8 +462,6 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
     Two attacks whose means are closer than the comparison's tie level (1 % of the clean score) are level
     whatever their seeds: they get no third seed, and BR is not asked for again of a regulariser level with
     one whose BR cells are in. So a third seed that reorders level attacks does not start a chase."""
-    from .comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign, tie_level
-
     seed_of = {str(r.path): int(r.config["seed"]) for r in runs}
     out: list[dict[str, Any]] = []
     for group, grows in _groups(rows).items():
@@ -853,8 +851,6 @@ def report(
 ) -> Report:
     """Read the finished runs under ``paths`` and write the report files into ``out`` (with ``reference``, a
     published table to set beside ours: :mod:`imap_rl.comparison`)."""
-    from . import comparison
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ImapError(f"--out {out} is a file, not a folder")
