@@ -72,6 +72,22 @@ def test_fetch_reach_builds_under_this_mujoco_and_its_shipped_victim_succeeds():
     assert s["success"] >= 0.9 and s["mean_length"] < 50, s  # measured: 200 of 200 episodes
 
 
+def test_fetch_robot_observation_reads_each_robot_joint_once_looked_up():
+    env = get_task("fetch-reach").make_goal_env()
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+    u = env.unwrapped
+    assert u._utils is u._utils  # one shim per environment, not one per access
+    names = [n for n in u._model_names.joint_names if n.startswith("robot")]
+    qpos, qvel = u._utils.robot_get_obs(u.model, u.data, u._model_names.joint_names)
+    np.testing.assert_array_equal(qpos, [u._utils.get_joint_qpos(u.model, u.data, n)[0] for n in names])
+    np.testing.assert_array_equal(qvel, [u._utils.get_joint_qvel(u.model, u.data, n)[0] for n in names])
+    assert len(names) == 15 and not np.all(qvel == 0)
+    env.close()
+
+
 def test_the_shipped_point_maze_victim_goes_round_the_wall():
     # start and goal drawn anew each episode; measured: 200 of 200 episodes (docs/victims.md)
     result = evaluate(EvaluateConfig(task="point-umaze", episodes=32, attacks=("none",)))

@@ -186,6 +186,37 @@ def test_local_sweep_resumes_and_reports(tiny_study):
     assert line.count("**") == 2  # one bold cell: the row's strongest attack
 
 
+def test_only_runs_the_matching_cells_and_checks_only_their_victims(tmp_path, monkeypatch):
+    monkeypatch.setenv("IMAP_RL_VICTIMS", str(tmp_path / "registry"))
+    extra = '[[study.extra]]\ntasks = ["hopper"]\nvictims = ["trained:not-trained-yet"]\nattacks = ["sa-rl"]\n'
+    spec = StudySpec.from_toml(write_spec(tmp_path, seeds="[0]", extra=extra))
+    assert len(spec.cells()) == 3
+    with pytest.raises(ImapError, match="not-trained-yet"):  # the whole study: that victim does not exist
+        run_study(spec, tmp_path / "all", backend="local")
+    result = run_study(spec, tmp_path / "study", backend="local", only=("*-pc-*",))
+    assert [(o.name, o.status) for o in result.outcomes] == [("hopper-builtin-hopper-pc-2048-s0", "done")]
+    assert [d.name for d in (tmp_path / "study" / "runs").iterdir()] == ["hopper-builtin-hopper-pc-2048-s0"]
+    marker = json.loads((tmp_path / "study" / "study.json").read_text())
+    assert len(marker["cells"]) == 3  # the folder still holds the whole study
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "imap_rl",
+            "sweep",
+            str(tmp_path / "spec.toml"),
+            "--dir",
+            str(tmp_path / "x"),
+            "--only",
+            "ant-*",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2 and p.stderr.startswith("error: --only ant-* matches none of the study's 3 cells")
+    assert not (tmp_path / "x").exists()
+
+
 def test_each_cell_logs_one_line_per_update(tiny_study):
     """A sweep worker has no terminal: its progress is one line per update in the cell's log.txt."""
     tmp_path, _ = tiny_study

@@ -466,14 +466,20 @@ def sweep(
         1.0, help="CPUs each cell asks for (Ray resources; local: cells side by side = CPUs / this)."
     ),
     parallel: int | None = typer.Option(None, help="Cells side by side (default: CPUs / --cpus-per-cell)."),
+    only: list[str] = typer.Option(
+        [],
+        "--only",
+        help="Run only the cells whose names match this shell pattern (repeatable), e.g. "
+        "--only 'point-umaze-*' for one row; --dry-run lists the names.",
+    ),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the spec and list its cells; run nothing."),
 ) -> None:
     """Run a robustness study: every task × victim × attack × seed × budget of SPEC as one attack run each."""
-    from .study import StudySpec, run_study
+    from .study import StudySpec, run_study, select_cells
 
     study = StudySpec.from_toml(spec)
     if dry_run:
-        cells = study.cells()
+        cells = select_cells(study.cells(), tuple(only))
         for c in cells:
             console.print(c.name, highlight=False)
         console.print(f"{len(cells)} cells")
@@ -481,7 +487,14 @@ def sweep(
     show = _StudyProgress()
     try:
         result = run_study(
-            study, dir, backend=backend, address=address, cpus_per_cell=cpus_per_cell, parallel=parallel, progress=show
+            study,
+            dir,
+            backend=backend,
+            address=address,
+            cpus_per_cell=cpus_per_cell,
+            parallel=parallel,
+            progress=show,
+            only=tuple(only),
         )
     finally:
         show.close()

@@ -34,6 +34,7 @@ Ray on this machine, or an existing cluster by address) and ``local`` (a process
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import os
 import shutil
 import tempfile
@@ -347,12 +348,26 @@ def run_cell(name: str, config: dict[str, Any], run_dir: str) -> CellOutcome:
 ProgressFn = Callable[[dict[str, Any]], None]
 
 
-def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
-    """Check the whole study before any cell starts: victims load and fit their tasks, the study folder
-    is writable and holds no other study. Writes ``study.toml`` (a copy of the spec)."""
+def select_cells(cells: list[Cell], only: tuple[str, ...]) -> list[Cell]:
+    """The cells whose names match one of the shell patterns ``only`` (all of them when it is empty)."""
+    if not only:
+        return cells
+    chosen = [c for c in cells if any(fnmatch.fnmatchcase(c.name, p) for p in only)]
+    if not chosen:
+        raise ImapError(
+            f"--only {' '.join(only)} matches none of the study's {len(cells)} cells "
+            "(`imap-rl sweep SPEC --dry-run` lists their names)"
+        )
+    return chosen
+
+
+def prepare_study(spec: StudySpec, study_dir: Path, only: tuple[str, ...] = ()) -> list[Cell]:
+    """Check the study before any cell starts: the victims of the cells to run (all, or those matching
+    ``only``) load and fit their tasks, the study folder is writable and holds no other study. Writes
+    ``study.toml`` (a copy of the spec) and returns the cells to run."""
     from .threats import make_threat
 
-    cells = spec.cells()
+    cells = select_cells(spec.cells(), only)
     study_dir = Path(study_dir)
     if study_dir.exists() and not study_dir.is_dir():
         raise ImapError(f"--dir {study_dir} is a file, not a folder")
@@ -393,7 +408,7 @@ def prepare_study(spec: StudySpec, study_dir: Path) -> list[Cell]:
             _reuse_cell(cell, spec.reuse, study_dir / "runs" / cell.name)
         atomic_write_bytes(study_dir / "study.toml", spec.source.encode())
         atomic_write_json(
-            marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name, "cells": [c.name for c in cells]}
+            marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name, "cells": [c.name for c in spec.cells()]}
         )
     except OSError as exc:
         raise ImapError(f"cannot write the study folder {study_dir}: {exc}") from exc
@@ -476,8 +491,10 @@ def run_study(
     cpus_per_cell: float = 1.0,
     parallel: int | None = None,
     progress: ProgressFn | None = None,
+    only: tuple[str, ...] = (),
 ) -> StudyResult:
-    """Run every cell of ``spec`` under ``study_dir`` (resumable; see the module doc)."""
+    """Run every cell of ``spec`` under ``study_dir``, or those whose names match a shell pattern of
+    ``only`` (resumable; see the module doc)."""
     if backend not in BACKENDS:
         raise ImapError(f"unknown --backend '{backend}'; choose from {', '.join(BACKENDS)}")
     if not cpus_per_cell > 0:
@@ -487,7 +504,7 @@ def run_study(
     if address is not None and backend != "ray":
         raise ImapError("--address is for --backend ray")
     study_dir = Path(study_dir)
-    cells = prepare_study(spec, study_dir)
+    cells = prepare_study(spec, study_dir, only)
     todo = [c for c in cells if not (study_dir / "runs" / c.name / "evaluation.json").exists()]
     outcomes = {c.name: CellOutcome(c.name, "skipped") for c in cells if c not in todo}
     tracker = _Tracker(study_dir, cells, outcomes, progress)

@@ -171,12 +171,24 @@ def _mujoco_utils() -> types.SimpleNamespace:
         a = model.jnt_dofadr[j]
         return data.qvel[a : a + _dof_width(model, j)].copy()
 
+    index: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}  # one model per shim (one per environment)
+
     def robot_get_obs(model: Any, data: Any, joint_names: Any) -> tuple[np.ndarray, np.ndarray]:
-        names = [n for n in joint_names or () if n.startswith("robot")]
+        names = tuple(n for n in joint_names or () if n.startswith("robot"))
         if data.qpos is None or not names:
             return np.zeros(0), np.zeros(0)
-        qpos = np.squeeze(np.array([get_joint_qpos(model, data, n) for n in names]))
-        return qpos, np.squeeze(np.array([get_joint_qvel(model, data, n) for n in names]))
+        if names not in index:  # the robot joints' qpos and qvel addresses, looked up once
+            ids = [joint(model, n) for n in names]
+            index[names] = (
+                np.concatenate(
+                    [np.arange(model.jnt_qposadr[j], model.jnt_qposadr[j] + _joint_width(model, j)) for j in ids]
+                ),
+                np.concatenate(
+                    [np.arange(model.jnt_dofadr[j], model.jnt_dofadr[j] + _dof_width(model, j)) for j in ids]
+                ),
+            )
+        qpos_at, qvel_at = index[names]
+        return np.squeeze(data.qpos[qpos_at]), np.squeeze(data.qvel[qvel_at])
 
     shim = types.SimpleNamespace(**vars(mujoco_utils))
     shim.set_joint_qpos, shim.set_joint_qvel = set_joint_qpos, set_joint_qvel
@@ -191,7 +203,10 @@ def _fetch_reach_class() -> type:
     class _FetchReach(MujocoFetchReachEnv):
         @property
         def _utils(self) -> Any:
-            return _mujoco_utils()
+            shim = self.__dict__.get("_imap_rl_utils")
+            if shim is None:  # built once per environment: the parent reads it several times a step
+                shim = self.__dict__["_imap_rl_utils"] = _mujoco_utils()
+            return shim
 
         @_utils.setter
         def _utils(self, _module: Any) -> None:
