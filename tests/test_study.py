@@ -49,6 +49,11 @@ def write_spec(tmp_path, **kw):
     return p
 
 
+def imap_rl(*args, **kw):
+    """``python -m imap_rl ARGS`` in a subprocess, its output captured as text."""
+    return subprocess.run([sys.executable, "-m", "imap_rl", *map(str, args)], capture_output=True, text=True, **kw)
+
+
 def test_spec_expands_to_named_cells(tmp_path):
     spec = StudySpec.from_toml(write_spec(tmp_path, attacks='["sa-rl", "pc+br"]', victims='["builtin:{task}"]'))
     cells = spec.cells()
@@ -124,7 +129,7 @@ def test_cli_sweep_bad_input_is_one_error_line(tmp_path):
         ["sweep", str(write_spec(tmp_path)), "--dir", str(tmp_path / "s"), "--backend", "slurm"],
         ["report", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")],
     ):
-        p = subprocess.run([sys.executable, "-m", "imap_rl", *args], capture_output=True, text=True)
+        p = imap_rl(*args)
         assert p.returncode == 2, (args, p.stdout, p.stderr)
         assert p.stderr.strip().startswith("error:") and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert "Traceback" not in p.stderr
@@ -193,26 +198,13 @@ def test_only_runs_the_matching_cells_and_checks_only_their_victims(tmp_path, mo
     assert len(spec.cells()) == 3
     with pytest.raises(ImapError, match="not-trained-yet"):  # the whole study: that victim does not exist
         run_study(spec, tmp_path / "all", backend="local")
+    assert not (tmp_path / "all").exists()
     result = run_study(spec, tmp_path / "study", backend="local", only=("*-pc-*",))
     assert [(o.name, o.status) for o in result.outcomes] == [("hopper-builtin-hopper-pc-2048-s0", "done")]
     assert [d.name for d in (tmp_path / "study" / "runs").iterdir()] == ["hopper-builtin-hopper-pc-2048-s0"]
     marker = json.loads((tmp_path / "study" / "study.json").read_text())
     assert len(marker["cells"]) == 3  # the folder still holds the whole study
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "imap_rl",
-            "sweep",
-            str(tmp_path / "spec.toml"),
-            "--dir",
-            str(tmp_path / "x"),
-            "--only",
-            "ant-*",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    p = imap_rl("sweep", tmp_path / "spec.toml", "--dir", tmp_path / "x", "--only", "ant-*")
     assert p.returncode == 2 and p.stderr.startswith("error: --only ant-* matches none of the study's 3 cells")
     assert not (tmp_path / "x").exists()
 
@@ -261,20 +253,13 @@ def test_a_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch)
     bad = status["hopper-py-brittle-victim-policy-sa-rl-2048-s0"]
     assert bad.status == "failed" and "victim crashed" in bad.error
     assert status["hopper-builtin-hopper-sa-rl-2048-s0"].status == "done"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "imap_rl",
-            "sweep",
-            str(tmp_path / "spec.toml"),
-            "--dir",
-            str(tmp_path / "study"),
-            "--backend",
-            "local",
-        ],
-        capture_output=True,
-        text=True,
+    p = imap_rl(
+        "sweep",
+        tmp_path / "spec.toml",
+        "--dir",
+        tmp_path / "study",
+        "--backend",
+        "local",
         env={**os.environ, "PYTHONPATH": str(tmp_path)},
     )
     assert p.returncode == 2 and "1 of 2 cells failed" in p.stderr and "Traceback" not in p.stderr
