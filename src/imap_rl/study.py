@@ -367,7 +367,8 @@ def prepare_study(spec: StudySpec, study_dir: Path, only: tuple[str, ...] = ()) 
     ``study.toml`` (a copy of the spec) and returns the cells to run."""
     from .threats import make_threat
 
-    cells = select_cells(spec.cells(), only)
+    every = spec.cells()
+    cells = select_cells(every, only)
     study_dir = Path(study_dir)
     if study_dir.exists() and not study_dir.is_dir():
         raise ImapError(f"--dir {study_dir} is a file, not a folder")
@@ -408,7 +409,7 @@ def prepare_study(spec: StudySpec, study_dir: Path, only: tuple[str, ...] = ()) 
             _reuse_cell(cell, spec.reuse, study_dir / "runs" / cell.name)
         atomic_write_bytes(study_dir / "study.toml", spec.source.encode())
         atomic_write_json(
-            marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name, "cells": [c.name for c in spec.cells()]}
+            marker, {"format": STUDY_FORMAT, "version": 1, "name": spec.name, "cells": [c.name for c in every]}
         )
     except OSError as exc:
         raise ImapError(f"cannot write the study folder {study_dir}: {exc}") from exc
