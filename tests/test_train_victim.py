@@ -139,3 +139,56 @@ def test_a_killed_training_resumes_from_its_checkpoint(registry):
     card = json.loads((registry / "k" / "card.json").read_text())
     assert card["steps"] == 6144 and not (registry / ".k.partial").exists()
     assert not list((registry / "k").glob("checkpoint-*")) and not (registry / "k" / "progress.json").exists()
+
+
+def test_a_training_starts_from_another_victims_networks_and_statistics(registry):
+    """--init copies a trained victim's networks, SAC's entropy coefficient and the VecNormalize statistics into
+    the new training (the card records it); a victim of another algorithm, observation size or network is refused
+    before anything is written."""
+    import stable_baselines3 as sb3
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from imap_rl.victim_training import TrainVictimConfig, make_sb3_model, make_training_env, warm_start
+
+    small = ["--algo", "sac", "--net", "32,16", "--eval-episodes", "2"]
+    assert run("train-victim", "--task", "sparse-hopper", "--steps", "300", *small, "--name", "a").exit_code == 0
+    cfg = TrainVictimConfig(task="hopper", algo="sac", steps=300, net="32,16", init="trained:a")
+    venv = make_training_env(cfg)
+    model = make_sb3_model(cfg, venv)
+    fresh = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    record = warm_start(cfg, model, venv)
+    theirs = sb3.SAC.load(registry / "a" / "model.zip", device="cpu")
+    for key, value in theirs.policy.state_dict().items():
+        assert torch.equal(model.policy.state_dict()[key], value), key
+    assert any(not torch.equal(fresh[k], v) for k, v in theirs.policy.state_dict().items())  # it did change them
+    assert torch.equal(model.log_ent_coef, theirs.log_ent_coef) and float(theirs.log_ent_coef.detach()) != 0.0
+    stats = VecNormalize.load(str(registry / "a" / "vecnormalize.pkl"), venv.venv)
+    np.testing.assert_array_equal(venv.obs_rms.mean, stats.obs_rms.mean)
+    np.testing.assert_array_equal(venv.ret_rms.var, stats.ret_rms.var)
+    assert venv.obs_rms.count == stats.obs_rms.count > 300
+    card_a = json.loads((registry / "a" / "card.json").read_text())
+    assert record == {"victim": "trained:a", "task": "sparse-hopper", "steps": 300, "sha256": card_a["sha256"]}
+
+    result = run("train-victim", "--task", "hopper", "--steps", "200", *small, "--init", "trained:a", "--name", "b")
+    assert result.exit_code == 0, result.output
+    assert json.loads((registry / "b" / "card.json").read_text())["init"] == record
+    cases = [
+        (["--init", "a"], "--init takes trained:NAME"),
+        (["--init", "trained:nope"], "no trained victim named 'nope'"),
+        (["--init", "trained:a", "--algo", "ppo"], "was trained with sac; this training is ppo"),
+        (
+            ["--init", "trained:a", "--task", "point-umaze", "--her"],
+            "was trained with sac; this training is sac with --her",
+        ),
+        (
+            ["--init", "trained:a", "--task", "sparse-walker2d"],
+            "reads plain observations of 11 values; sparse-walker2d's victims read plain observations of 17 values",
+        ),
+        (["--init", "trained:a", "--task", "point-umaze"], "point-umaze's victims read plain observations of 8"),
+        (["--init", "trained:a", "--net", "64,64"], "its networks do not fit this training's"),
+    ]
+    for args, message in cases:
+        defaults = ["--algo", "sac", "--net", "32,16", "--steps", "200", "--name", "c"]
+        assert message in _one_error_line(run("train-victim", *defaults, *args)), args
+    assert sorted(p.name for p in registry.iterdir() if not p.name.endswith(".lock")) == ["a", "b"]

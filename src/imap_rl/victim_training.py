@@ -8,7 +8,10 @@ goal-conditioned task) trains ``MultiInputPolicy`` on the dict observations with
 on its task's environment and that environment's own reward (a sparse task's goal is applied by the
 threat, not by its env: a sparse task's victim trains on the dense reward, with the sparse task's
 500-step limit, and serves the dense task too) and is measured on the task it was asked for: success
-over 200 deterministic episodes on a success task, the return elsewhere.
+over 200 deterministic episodes on a success task, the return elsewhere. ``--init trained:NAME`` starts
+from another trained victim instead of fresh networks (its policy and critic weights, SAC's entropy
+coefficient and its VecNormalize statistics; a fresh replay buffer and optimiser): a maze victim from one of
+a smaller maze, say. The card's ``init`` names it with its steps and sha256.
 
 Nothing is registered until training and measurement have finished: the files are written into a
 hidden folder beside the registry entry (``.<name>.partial``) and renamed into place at the end. Long
@@ -79,6 +82,10 @@ class TrainVictimConfig:
     """Deterministic no-attack episodes measured for the card."""
     checkpoint_every: int = 100_000
     """Steps between checkpoints of the training (0: none); the same command again resumes from the last."""
+    init: str = ""
+    """Start from the networks and observation statistics of a victim trained here (trained:NAME, with the same
+    --algo, --her, --net and --critics and observations of the same shape), e.g. ant-4rooms from
+    trained:ant-umaze-sac-her; the card records it. Default: fresh networks."""
     torch_threads: int = 1
     """Torch intra-op threads. 1 is fastest here: beside busy cores SB3's SAC trained 8-10x faster with 1 than
     with torch's default 2 (docs/performance.md). Not a setting of the victim: a resume may change it."""
@@ -115,6 +122,8 @@ class TrainVictimConfig:
             import stable_baselines3  # noqa: F401
         except ImportError:
             raise ImapError("train-victim needs Stable-Baselines3: pip install 'imap-rl[sb3]'") from None
+        if self.init:
+            self.init_victim()  # noqa: B018 — raises on an unknown or unfitting --init
         name = self.registry_name
         if not name or "/" in name or name.startswith(".") or any(c.isspace() for c in name):
             raise ImapError(f"--name must be a plain name (no '/', spaces or leading '.'), got {name!r}")
@@ -138,6 +147,20 @@ class TrainVictimConfig:
         if not sizes or any(n < 1 for n in sizes):
             raise ImapError(f"--net must be comma-separated positive layer sizes, e.g. 256,256; got {self.net!r}")
         return sizes
+
+    def init_victim(self) -> tuple[Path, dict[str, Any]]:
+        """The folder and card of ``init`` (sha256-verified), once its algorithm and --her match this training's."""
+        from .victims.trained import verified
+
+        if not self.init.startswith("trained:") or self.init == "trained:":
+            raise ImapError(f"--init takes trained:NAME, a victim train-victim made; got {self.init!r}")
+        folder, card = verified(self.init.removeprefix("trained:"))
+        theirs = card.get("config", {})
+        if card.get("algo") != self.algo or bool(theirs.get("her")) != self.her:
+            how = f"{card.get('algo')}{' with --her' if theirs.get('her') else ''}"
+            mine = f"{self.algo}{' with --her' if self.her else ''}"
+            raise ImapError(f"--init {self.init} was trained with {how}; this training is {mine}")
+        return folder, card
 
     @property
     def registry_name(self) -> str:
@@ -280,13 +303,14 @@ def _train(
         venv = make_training_env(cfg)
         if previous is None:
             model, done, spent = make_sb3_model(cfg, venv), 0, 0.0
+            init = warm_start(cfg, model, venv) if cfg.init else None
         else:
             model, venv = _resume(cfg, staging, previous, venv)
-            done, spent = int(previous["steps"]), float(previous["training_seconds"])
+            done, spent, init = int(previous["steps"]), float(previous["training_seconds"]), previous.get("init")
         t0 = time.perf_counter()
 
         def checkpoint(m: Any) -> None:
-            _save_checkpoint(cfg, staging, m, spent + time.perf_counter() - t0)
+            _save_checkpoint(cfg, staging, m, spent + time.perf_counter() - t0, init)
 
         callback = _progress_callback(cfg.steps, progress, checkpoint, cfg.checkpoint_every)
         if done < cfg.steps:
@@ -321,6 +345,7 @@ def _train(
             "seed": cfg.seed,
             "gamma": cfg.discount,
             "config": asdict(cfg),
+            **({"init": init} if init else {}),
             "training_env": _training_env(cfg),
             "command": command
             or f"imap-rl train-victim --task {cfg.task} --algo {cfg.algo} --steps {cfg.steps} --seed {cfg.seed}",
@@ -347,7 +372,9 @@ def _checkpoint_files(step: int, off_policy: bool) -> dict[str, str]:
     return names | ({"replay_buffer": f"checkpoint-{step}-replay.pkl"} if off_policy else {})
 
 
-def _save_checkpoint(cfg: TrainVictimConfig, staging: Path, model: Any, seconds: float) -> None:
+def _save_checkpoint(
+    cfg: TrainVictimConfig, staging: Path, model: Any, seconds: float, init: dict[str, Any] | None = None
+) -> None:
     """New files first, then ``progress.json`` naming them (atomically), then the older files go."""
     step = int(model.num_timesteps)
     files = _checkpoint_files(step, hasattr(model, "replay_buffer"))
@@ -361,6 +388,7 @@ def _save_checkpoint(cfg: TrainVictimConfig, staging: Path, model: Any, seconds:
         "training_seconds": seconds,
         "files": files,
         "sha256": {k: sha256(staging / v) for k, v in files.items()},
+        **({"init": init} if init else {}),
     }
     atomic_write_json(staging / PROGRESS, record)
     keep = set(files.values())
@@ -411,6 +439,52 @@ def _resume(cfg: TrainVictimConfig, staging: Path, record: dict[str, Any], venv:
     if "replay_buffer" in files:
         model.load_replay_buffer(staging / files["replay_buffer"])
     return model, venv
+
+
+def warm_start(cfg: TrainVictimConfig, model: Any, venv: Any) -> dict[str, Any]:
+    """Copy ``cfg.init``'s networks (SAC: and its entropy coefficient) into the fresh ``model`` and its running
+    observation (and return) statistics into ``venv``, the VecNormalize it trains under; returns what the card
+    records of it. Read pickle-free (tensors) and restricted-unpickled (statistics) after the sha256 check."""
+    import numpy as np
+    import torch
+
+    from .victims.sb3 import read_sb3_zip, read_vecnormalize_stats
+
+    folder, card = cfg.init_victim()
+    obs, ret = read_vecnormalize_stats(folder / VECNORM)
+    ours = venv.obs_rms
+    theirs_sizes = {k: v[0].size for k, v in obs.items()} if isinstance(obs, dict) else obs[0].size
+    our_sizes = {k: v.mean.size for k, v in ours.items()} if isinstance(ours, dict) else ours.mean.size
+    if theirs_sizes != our_sizes:
+        raise ImapError(
+            f"--init {cfg.init} reads {_observations(theirs_sizes)}; "
+            f"{cfg.task}'s victims read {_observations(our_sizes)}"
+        )
+    pairs = [(ours[k], obs[k]) for k in sorted(ours)] if isinstance(ours, dict) else [(ours, obs)]
+    _, state = read_sb3_zip(folder / MODEL)
+    try:
+        model.policy.load_state_dict(state)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0][:200]
+        raise ImapError(
+            f"--init {cfg.init}: its networks do not fit this training's (--net, --critics): {first}"
+        ) from None
+    if isinstance(getattr(model, "log_ent_coef", None), torch.Tensor):  # SAC's learned entropy coefficient
+        _, variables = read_sb3_zip(folder / MODEL, "pytorch_variables.pth")
+        if "log_ent_coef" in variables:
+            with torch.no_grad():
+                model.log_ent_coef.copy_(variables["log_ent_coef"])
+    for rms, (mean, var, count) in pairs:
+        rms.mean, rms.var, rms.count = mean.copy(), var.copy(), count
+    if ret is not None and venv.norm_reward:
+        venv.ret_rms.mean, venv.ret_rms.var, venv.ret_rms.count = np.copy(ret[0]), np.copy(ret[1]), ret[2]
+    return {"victim": cfg.init, "task": card.get("task"), "steps": card.get("steps"), "sha256": card.get("sha256")}
+
+
+def _observations(sizes: int | dict[str, int]) -> str:
+    if isinstance(sizes, dict):
+        return "goal-conditioned observations (" + ", ".join(f"{k}: {n}" for k, n in sorted(sizes.items())) + ")"
+    return f"plain observations of {sizes} values"
 
 
 def _victim_task(task: str) -> str:

@@ -21,6 +21,8 @@ site-packages is left as it is.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import types
 import warnings
 from dataclasses import dataclass, field
@@ -50,8 +52,9 @@ FOUR_ROOMS: list[list[Any]] = [
 
 
 def _register_robotics() -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # its import warns about Adroit reward versions, unused here
+    # its import prints (farama_notifications, to stderr) and warns about Adroit reward versions, unused here
+    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
+        warnings.simplefilter("ignore")
         try:
             import gymnasium_robotics
         except ImportError:

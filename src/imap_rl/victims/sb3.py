@@ -61,7 +61,37 @@ def load_vecnormalize(path: Path) -> ObsNormalizer:
     return ObsNormalizer(mean, np.sqrt(var + eps), clip)
 
 
-def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
+RunningStats = tuple[np.ndarray, np.ndarray, float]
+"""A VecNormalize running mean, variance and count."""
+
+
+def read_vecnormalize_stats(path: Path) -> tuple[dict[str, RunningStats] | RunningStats, RunningStats | None]:
+    """The running statistics of VecNormalize file ``path`` (restricted-unpickled): the observations' (one per
+    key for dict observations) and the returns' (None where it kept none)."""
+
+    def stats(rms: Any) -> RunningStats:
+        mean, var = np.asarray(rms.get("mean"), np.float64), np.asarray(rms.get("var"), np.float64)
+        return mean, var, float(rms.get("count"))
+
+    path = Path(path)
+    if not path.is_file():
+        raise ImapError(f"VecNormalize file not found: {path}")
+    vn = restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+    try:
+        rms = vn.get("obs_rms")
+        obs = {str(k): stats(v) for k, v in rms.items()} if isinstance(rms, dict) else stats(rms)
+        try:
+            ret = stats(vn.get("ret_rms"))
+        except KeyError:
+            ret = None
+    except (KeyError, AttributeError, TypeError, ValueError) as exc:
+        raise ImapError(f"{path} is not a VecNormalize file: {exc}") from exc
+    return obs, ret
+
+
+def read_sb3_zip(path: Path, member: str = "policy.pth") -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``data`` JSON and the tensors of ``member`` (``policy.pth``, or ``pytorch_variables.pth``: SAC's
+    entropy coefficient) of SB3 model zip ``path``, read without unpickling anything but tensors."""
     import torch
 
     path = Path(path)
@@ -75,18 +105,24 @@ def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
         with zipfile.ZipFile(path) as z, warnings.catch_warnings():
             warnings.simplefilter("ignore")  # torch warns about pickle protocols on the way to refusing
             data = json.loads(z.read("data"))
-            state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
+            state = torch.load(io.BytesIO(z.read(member)), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:
         # weights_only admits tensors and plain containers only: a pickle that would run code lands here
         raise ImapError(
-            f"{path} refused: its policy.pth holds objects other than tensors (a pickle that could "
+            f"{path} refused: its {member} holds objects other than tensors (a pickle that could "
             "run code); it was not loaded"
         ) from None
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, RuntimeError, EOFError, ValueError, OSError) as exc:
         first = (str(exc).splitlines() or [type(exc).__name__])[0][:200]
         raise ImapError(f"{path} is not a Stable-Baselines3 model zip ({type(exc).__name__}: {first})") from None
     if not isinstance(data, dict) or not isinstance(state, dict):
-        raise ImapError(f"{path} is not a Stable-Baselines3 model zip (its data or policy.pth is not a mapping)")
+        raise ImapError(f"{path} is not a Stable-Baselines3 model zip (its data or {member} is not a mapping)")
+    return data, state
+
+
+def load_sb3(path: Path, vecnormalize: Path | None = None) -> MlpVictim:
+    path = Path(path)
+    data, state = read_sb3_zip(path)
     if "actor.mu.weight" in state:
         return _load_sac(path, data, state, vecnormalize)
     try:

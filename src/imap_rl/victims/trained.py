@@ -76,6 +76,15 @@ def load_trained(name: str, task: Any) -> Any:
     """The SB3 victim of trained victim ``name``, after checking its card against ``task`` and its files' sha256."""
     from .sb3 import load_sb3
 
+    folder, card = verified(name, task)
+    victim = load_sb3(folder / MODEL, folder / VECNORM if (folder / VECNORM).is_file() else None)
+    victim.description = f"trained:{name} ({card.get('algo')}, {card.get('steps')} steps, seed {card.get('seed')})"
+    return victim
+
+
+def verified(name: str, task: Any = None) -> tuple[Path, dict[str, Any]]:
+    """The folder and card of trained victim ``name``, once the card fits ``task`` (None: any) and every file
+    matches the sha256 on it."""
     folder = locate(name)
     card = read_card(folder)
     if task is not None:
@@ -89,9 +98,7 @@ def load_trained(name: str, task: Any) -> Any:
             raise ImapError(f"trained victim {name}: {path} is missing")
         if sha256(path) != digest:
             raise ImapError(f"trained victim {name}: {path} does not match the sha256 on its card; refused")
-    victim = load_sb3(folder / MODEL, folder / VECNORM if (folder / VECNORM).is_file() else None)
-    victim.description = f"trained:{name} ({card.get('algo')}, {card.get('steps')} steps, seed {card.get('seed')})"
-    return victim
+    return folder, card
 
 
 def trained_files(name: str) -> dict[str, str]:
