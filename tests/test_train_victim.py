@@ -136,6 +136,9 @@ def test_a_killed_training_resumes_from_its_checkpoint(registry):
     model.write_bytes(data)
     result = run(*args, "--torch-threads", "2")  # how it runs may change on resume; what it trains may not
     assert result.exit_code == 0, result.output
+    # the resumed run reports from its checkpoint: no rate yet there (the resumed steps took no time of this run)
+    first = next(ln for ln in result.output.splitlines() if ln.startswith("train-victim k:"))
+    assert first == f"train-victim k: {done}/6144 steps · return – · – steps/s · ETA ?", first
     card = json.loads((registry / "k" / "card.json").read_text())
     assert card["steps"] == 6144 and not (registry / ".k.partial").exists()
     assert not list((registry / "k").glob("checkpoint-*")) and not (registry / "k" / "progress.json").exists()

@@ -656,19 +656,23 @@ def train_victim(**options: Any) -> None:
 
     cfg = build_config(TrainVictimConfig, options)
     cfg.validate()
-    t0, last = time.monotonic(), [0.0]
+    last = [0.0]
+    start: list[tuple[float, int]] = []  # (time, step) of the first report: a resumed training starts past 0
 
     def progress(step: int, total: int, mean_return: float) -> None:
         now = time.monotonic()
+        if not start:
+            start.append((now, step))
         if now - last[0] < (2.0 if err_console.is_terminal else 30.0) and step < total:
             return
         last[0] = now
-        rate = step / max(now - t0, 1e-9)
+        t0, s0 = start[0]
+        rate = (step - s0) / (now - t0) if now > t0 and step > s0 else float("nan")
         digits = 0 if abs(mean_return) >= 100 else 2  # a sparse return (0 or 1 per episode) keeps its fraction
         ret = f"{mean_return:.{digits}f}" if mean_return == mean_return else "–"
         say(
-            f"train-victim {cfg.registry_name}: {step}/{total} steps · return {ret} · {rate:.0f} steps/s · "
-            f"ETA {hms((total - step) / rate if rate > 0 else float('nan'))}",
+            f"train-victim {cfg.registry_name}: {step}/{total} steps · return {ret} · "
+            f"{'–' if rate != rate else f'{rate:.0f}'} steps/s · ETA {hms((total - step) / rate)}",
             err=True,
         )
 

@@ -313,6 +313,8 @@ def _train(
             _save_checkpoint(cfg, staging, m, spent + time.perf_counter() - t0, init)
 
         callback = _progress_callback(cfg.steps, progress, checkpoint, cfg.checkpoint_every)
+        if progress is not None:
+            progress(done, cfg.steps, float("nan"))  # where this run starts (a resume: at its checkpoint)
         if done < cfg.steps:
             model.learn(total_timesteps=cfg.steps - done, callback=callback, reset_num_timesteps=previous is None)
         wall = spent + time.perf_counter() - t0
