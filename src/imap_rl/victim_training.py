@@ -462,7 +462,7 @@ def warm_start(cfg: TrainVictimConfig, model: Any, venv: Any) -> dict[str, Any]:
             f"--init {cfg.init} reads {_observations(theirs_sizes)}; "
             f"{cfg.task}'s victims read {_observations(our_sizes)}"
         )
-    pairs = [(ours[k], obs[k]) for k in sorted(ours)] if isinstance(ours, dict) else [(ours, obs)]
+    pairs = [(ours[k], obs[k]) for k in sorted(obs)] if isinstance(obs, dict) else [(ours, obs)]
     _, state = read_sb3_zip(folder / MODEL)
     try:
         model.policy.load_state_dict(state)

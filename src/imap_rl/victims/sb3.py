@@ -37,11 +37,16 @@ def _unpickle_b64(s: str) -> Any:
     return restricted_loads(base64.b64decode(s), inert_prefixes=_SB3_INERT)
 
 
-def load_vecnormalize(path: Path) -> ObsNormalizer:
+def _read_vecnormalize(path: Path) -> Inert:
+    """The pickled VecNormalize of ``path``, restricted-unpickled (its state only, as :class:`Inert`)."""
     path = Path(path)
     if not path.is_file():
         raise ImapError(f"VecNormalize file not found: {path}")
-    vn = restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+    return restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+
+
+def load_vecnormalize(path: Path) -> ObsNormalizer:
+    vn = _read_vecnormalize(path)
     try:
         rms = vn.get("obs_rms")
         if isinstance(rms, dict):  # dict observations (goal-conditioned tasks): one normaliser per key
@@ -73,10 +78,7 @@ def read_vecnormalize_stats(path: Path) -> tuple[dict[str, RunningStats] | Runni
         mean, var = np.asarray(rms.get("mean"), np.float64), np.asarray(rms.get("var"), np.float64)
         return mean, var, float(rms.get("count"))
 
-    path = Path(path)
-    if not path.is_file():
-        raise ImapError(f"VecNormalize file not found: {path}")
-    vn = restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+    vn = _read_vecnormalize(path)
     try:
         rms = vn.get("obs_rms")
         obs = {str(k): stats(v) for k, v in rms.items()} if isinstance(rms, dict) else stats(rms)
