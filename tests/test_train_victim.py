@@ -195,3 +195,32 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
         defaults = ["--algo", "sac", "--net", "32,16", "--steps", "200", "--name", "c"]
         assert message in _one_error_line(run("train-victim", *defaults, *args)), args
     assert sorted(p.name for p in registry.iterdir() if not p.name.endswith(".lock")) == ["a", "b"]
+
+    # a victim whose card vouches for files that would run code when unpickled: refused, nothing run or written
+    import pickle
+    import shutil
+    import zipfile
+
+    from imap_rl.victims.trained import sha256
+
+    class Boom:
+        def __reduce__(self):
+            return (os.system, (f"touch {registry / 'pwned'}",))
+
+    for member in ("vecnormalize.pkl", "policy.pth"):
+        evil = registry / "evil"
+        shutil.rmtree(evil, ignore_errors=True)
+        shutil.copytree(registry / "a", evil)
+        if member == "vecnormalize.pkl":
+            (evil / member).write_bytes(pickle.dumps(Boom()))
+        else:
+            with zipfile.ZipFile(registry / "a" / "model.zip") as src, zipfile.ZipFile(evil / "model.zip", "w") as dst:
+                for item in src.namelist():
+                    dst.writestr(item, pickle.dumps({"x": Boom()}) if item == member else src.read(item))
+        card = json.loads((evil / "card.json").read_text())
+        card["sha256"] = {f: sha256(evil / f) for f in card["sha256"]}
+        (evil / "card.json").write_text(json.dumps(card))
+        line = _one_error_line(run("train-victim", "--algo", "sac", "--net", "32,16", "--init", "trained:evil"))
+        named = evil / ("model.zip" if member == "policy.pth" else member)
+        assert line.startswith(f"error: {named}") and "refused" in line, line
+        assert not (registry / "pwned").exists() and not list(registry.glob(".*.partial"))

@@ -42,7 +42,10 @@ def _read_vecnormalize(path: Path) -> Inert:
     path = Path(path)
     if not path.is_file():
         raise ImapError(f"VecNormalize file not found: {path}")
-    return restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+    try:
+        return restricted_loads(path.read_bytes(), inert_prefixes=_SB3_INERT)
+    except ImapError as exc:
+        raise ImapError(f"{path}: {exc}") from None
 
 
 def load_vecnormalize(path: Path) -> ObsNormalizer:
