@@ -134,13 +134,17 @@ def test_a_killed_training_resumes_from_its_checkpoint(registry):
     model.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
     assert "does not match" in _one_error_line(run(*args))
     model.write_bytes(data)
-    result = run(*args, "--torch-threads", "2")  # how it runs may change on resume; what it trains may not
+    short = [a if a != "6144" else str(done - 1) for a in args]
+    assert f"--steps {done - 1} is below the {done} steps of the checkpoint" in _one_error_line(run(*short))
+    # how it runs may change on resume, and how long; what it trains may not
+    longer = [a if a != "6144" else "8192" for a in args]
+    result = run(*longer, "--torch-threads", "2")
     assert result.exit_code == 0, result.output
     # the resumed run reports from its checkpoint: no rate yet there (the resumed steps took no time of this run)
     first = next(ln for ln in result.output.splitlines() if ln.startswith("train-victim k:"))
-    assert first == f"train-victim k: {done}/6144 steps · return – · – steps/s · ETA ?", first
+    assert first == f"train-victim k: {done}/8192 steps · return – · – steps/s · ETA ?", first
     card = json.loads((registry / "k" / "card.json").read_text())
-    assert card["steps"] == 6144 and not (registry / ".k.partial").exists()
+    assert card["steps"] == 8192 and not (registry / ".k.partial").exists()
     assert not list((registry / "k").glob("checkpoint-*")) and not (registry / "k" / "progress.json").exists()
 
 
@@ -224,3 +228,30 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
         named = evil / ("model.zip" if member == "policy.pth" else member)
         assert line.startswith(f"error: {named}") and "refused" in line, line
         assert not (registry / "pwned").exists() and not list(registry.glob(".*.partial"))
+
+
+def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry):
+    """SAC's replay buffer is sized to the first run's --steps: a resume asking for more than it holds is refused
+    (the checkpoint kept), one within it finishes."""
+    from imap_rl.errors import ImapError
+    from imap_rl.victim_training import TrainVictimConfig, train_victim
+
+    class Stop(Exception):
+        pass
+
+    progress = registry / ".s.partial" / "progress.json"
+
+    def stop_after_a_checkpoint(step, total, mean_return):
+        if progress.exists():
+            raise Stop
+
+    cfg = dict(task="sparse-hopper", algo="sac", net="16", checkpoint_every=100, eval_episodes=2, name="s")
+    with pytest.raises(Stop):
+        train_victim(TrainVictimConfig(steps=300, **cfg), stop_after_a_checkpoint)
+    done = json.loads(progress.read_text())["steps"]
+    assert 100 <= done < 300
+    with pytest.raises(ImapError, match="holds 302 steps .* resume with --steps 300 or less"):
+        train_victim(TrainVictimConfig(steps=1000, **cfg))
+    assert progress.exists()
+    card = train_victim(TrainVictimConfig(steps=250, **cfg)).card
+    assert card["steps"] == 250 and card["config"]["steps"] == 250

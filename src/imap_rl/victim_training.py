@@ -19,8 +19,9 @@ trainings are resumable: every ``--checkpoint-every`` steps the model, its VecNo
 (SAC) its replay buffer are saved there under new names, then ``progress.json`` — steps done, wall time,
 the settings and the files' sha256 — is replaced, then the older files are removed, so a kill at any
 moment leaves one complete checkpoint. The same command again resumes from it: the settings must be
-the same, and each file must match its sha256 (only files this training wrote are ever deserialised,
-by SB3's own loaders).
+the same (``--steps`` may change: a training may be cut short down to its checkpoint's steps, or extended
+where SAC's replay buffer holds the longer training whole), and each file must match its sha256 (only
+files this training wrote are ever deserialised, by SB3's own loaders).
 """
 
 from __future__ import annotations
@@ -399,8 +400,9 @@ def _save_checkpoint(
             old.unlink(missing_ok=True)
 
 
-RUN_ONLY = ("torch_threads",)
-"""Fields of :class:`TrainVictimConfig` that shape how a training runs, not what it trains: a resume may differ."""
+RUN_ONLY = ("torch_threads", "steps")
+"""Fields of :class:`TrainVictimConfig` a resume may change: how a training runs, and how long (``steps``: a
+training may be extended, or cut short down to its checkpoint's steps; SB3's default schedules are constant)."""
 
 
 def _settings(config: dict[str, Any]) -> dict[str, Any]:
@@ -426,6 +428,11 @@ def _read_progress(staging: Path, cfg: TrainVictimConfig) -> dict[str, Any] | No
         p = staging / file
         if not p.is_file() or sha256(p) != record["sha256"][key]:
             raise ImapError(f"{p} does not match {path}; refusing to resume from it (remove {staging})")
+    if cfg.steps < int(record["steps"]):
+        raise ImapError(
+            f"--steps {cfg.steps} is below the {record['steps']} steps of the checkpoint in {staging}; "
+            f"ask for {record['steps']} or more to resume from it"
+        )
     return dict(record)
 
 
@@ -438,6 +445,13 @@ def _resume(cfg: TrainVictimConfig, staging: Path, record: dict[str, Any], venv:
     venv = VecNormalize.load(str(staging / files["vecnormalize"]), venv.venv)
     algo: Any = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
     model = algo.load(staging / files["model"], env=venv, device="cpu")
+    want = min(SB3_BUFFER_SIZE, cfg.steps + 2 * cfg.envs)
+    if "replay_buffer" in files and model.buffer_size < want:
+        raise ImapError(
+            f"the replay buffer of the checkpoint in {staging} holds {model.buffer_size} steps (sized to the "
+            f"--steps it was started with) and would evict some of {cfg.steps}; resume with --steps "
+            f"{model.buffer_size - 2 * cfg.envs} or less, or continue the finished victim with --init"
+        )
     if "replay_buffer" in files:
         model.load_replay_buffer(staging / files["replay_buffer"])
     return model, venv
