@@ -156,7 +156,8 @@ def test_tasks_lists_every_task_with_its_victims(zoo, tmp_path):
     dense = {"hopper", "walker2d", "halfcheetah", "ant"}
     sparse = {f"sparse-{t}" for t in [*dense, "humanoid", "humanoid-standup"]}
     goals = {"point-umaze", "point-medium", "ant-umaze", "ant-4rooms", "fetch-reach"}
-    assert set(infos) == dense | sparse | goals | {"you-shall-not-pass", "kick-and-defend"}
+    helpers = {"ant-waypoints"}  # the skill maze victims are built from
+    assert set(infos) == dense | sparse | goals | helpers | {"you-shall-not-pass", "kick-and-defend"}
     assert infos["fetch-reach"]["kind"] == "goal" and infos["sparse-ant"]["kind"] == "sparse"
     hopper = infos["hopper"]
     assert (hopper["obs_dim"], hopper["act_dim"], hopper["eps"], hopper["horizon"]) == (11, 3, 0.075, 1000)

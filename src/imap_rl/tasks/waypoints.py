@@ -1,0 +1,85 @@
+"""``ant-waypoints``: the ant walking to one nearby waypoint after another, the skill a maze victim is built from.
+
+An AntMaze victim trained as one policy on the maze's sparse reward did not learn to walk here
+(docs/victims.md, "AntMaze UMaze at a stated budget"); D4RL made its AntMaze data the other way: a
+goal-reaching ant, steered through the maze by waypoints. This task trains that ant. It is Gymnasium's
+Ant-v5 (the body AntMaze builds its mazes around, with the same 105-value observation: AntMaze's
+``observation``) on open ground, with a waypoint 1 to 6 units away in a random direction; the observation is
+the ant's 105 values and the waypoint's offset from the ant (``waypoint − xy``, 2 values, as a maze victim
+reads ``desired_goal − achieved_goal``). Reaching it (within 0.45, AntMaze's goal radius) sets the next one
+around the ant, so an episode of 1000 steps asks for many. The reward is Ant-v5's with its forward term
+replaced by the progress toward the waypoint: healthy reward − control and contact costs + (distance before −
+distance after) / dt. The episode ends when the ant is unhealthy (torso out of Ant-v5's height range).
+``info["waypoints"]`` counts the waypoints reached.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+#: AntMaze's goal radius.
+REACHED = 0.45
+#: The next waypoint's distance from the ant, uniform in this range (a maze cell is 4 units across).
+NEAR, FAR = 1.0, 6.0
+
+
+class AntWaypoints(gym.Env):
+    """Ant-v5 on open ground following random waypoints (see the module doc)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, render_mode: str | None = None, **ant_kwargs: Any):
+        from gymnasium.envs.mujoco.ant_v5 import AntEnv
+
+        self.ant = AntEnv(
+            exclude_current_positions_from_observation=False,
+            forward_reward_weight=0.0,
+            render_mode=render_mode,
+            **ant_kwargs,
+        )
+        self.render_mode = render_mode
+        self.action_space = self.ant.action_space
+        ant_values = int(np.prod(self.ant.observation_space.shape or (0,)))  # x, y and AntMaze's 105
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ant_values - 2 + 2,), np.float64)
+        self.waypoint = np.zeros(2)
+        self.reached = 0
+
+    def _observe(self, ant_obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([ant_obs[2:], self.waypoint - ant_obs[:2]])
+
+    def _next_waypoint(self, xy: np.ndarray) -> None:
+        r = self.np_random.uniform(NEAR, FAR)
+        a = self.np_random.uniform(-np.pi, np.pi)
+        self.waypoint = xy + r * np.array([np.cos(a), np.sin(a)])
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        ant_obs, info = self.ant.reset(seed=seed)
+        self._next_waypoint(ant_obs[:2])
+        self.reached = 0
+        return self._observe(ant_obs), {**info, "waypoints": 0}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        before = float(np.linalg.norm(self.waypoint - self.ant.data.qpos[:2]))
+        ant_obs, reward, terminated, truncated, info = self.ant.step(action)
+        after = float(np.linalg.norm(self.waypoint - ant_obs[:2]))
+        reward = float(reward) + (before - after) / self.ant.dt
+        if after <= REACHED:
+            self.reached += 1
+            self._next_waypoint(ant_obs[:2])
+        info["waypoints"] = self.reached
+        return self._observe(ant_obs), reward, bool(terminated), bool(truncated), info
+
+    def render(self) -> Any:
+        return self.ant.render()
+
+    def close(self) -> None:
+        self.ant.close()
+
+
+def register() -> None:
+    if "imap-rl/AntWaypoints-v0" not in gym.registry:
+        gym.register("imap-rl/AntWaypoints-v0", entry_point=f"{__name__}:AntWaypoints", max_episode_steps=1000)

@@ -1,0 +1,47 @@
+"""``ant-waypoints``: the waypoint-following ant — its observation is AntMaze's, its reward the progress."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from imap_rl.tasks import get_task
+from imap_rl.tasks.waypoints import FAR, NEAR, REACHED
+
+
+def test_the_observation_is_antmazes_and_the_waypoint_offset():
+    env = get_task("ant-waypoints").make_env()
+    obs, info = env.reset(seed=3)
+    u = env.unwrapped
+    assert obs.shape == (107,) and info["waypoints"] == 0
+    xy = u.ant.data.qpos[:2].copy()
+    np.testing.assert_allclose(obs[-2:], u.waypoint - xy)
+    assert NEAR <= np.linalg.norm(obs[-2:]) <= FAR
+    # the first 105 values are Ant-v5's observation without x, y: what AntMaze's ``observation`` holds
+    np.testing.assert_allclose(obs[:105], u.ant._get_obs()[2:])
+    from imap_rl.tasks.goals import _register_robotics
+
+    _register_robotics()
+    import gymnasium as gym
+
+    maze = gym.make("AntMaze_Open-v5")
+    assert maze.observation_space["observation"].shape == (105,)
+    maze.close()
+    env.close()
+
+
+def test_the_reward_pays_progress_and_a_reached_waypoint_is_replaced():
+    env = get_task("ant-waypoints").make_env()
+    env.reset(seed=0)
+    u = env.unwrapped
+    zero = np.zeros(8)
+    before = np.linalg.norm(u.waypoint - u.ant.data.qpos[:2])
+    _, reward, *_, info = env.step(zero)
+    after = np.linalg.norm(u.waypoint - u.ant.data.qpos[:2])
+    assert np.isclose(
+        reward, info["reward_survive"] + info["reward_ctrl"] + info["reward_contact"] + (before - after) / u.ant.dt
+    )
+    # put the waypoint next to the ant: the step reaches it, counts it and sets the next one 1–6 units away
+    u.waypoint = u.ant.data.qpos[:2] + np.array([REACHED / 2, 0.0])
+    obs, _, _, _, info = env.step(zero)
+    assert info["waypoints"] == 1 and NEAR - 0.5 <= np.linalg.norm(obs[-2:]) <= FAR + 0.5
+    env.close()
