@@ -13,6 +13,7 @@ spec                        loader
 ``torchscript:FILE.pt``     a TorchScript module mapping observations to actions
 ``onnx:FILE.onnx``          an ONNX model mapping observations to actions
 ``py:MODULE:ATTR``          a Python callable ``f(obs_batch) -> actions`` or a Victim
+``waypoints:SPEC``          an AntMaze victim: the ``ant-waypoints`` victim SPEC steered by a maze planner
 ==========================  ===============================================================
 """
 
@@ -28,7 +29,19 @@ from .scripted import CallableVictim
 
 __all__ = ["CallableVictim", "MlpVictim", "ObsNormalizer", "Victim", "load_victim"]
 
-SCHEMES = ("builtin", "zoo", "atla", "gym_compete", "sb3", "trained", "native", "torchscript", "onnx", "py")
+SCHEMES = (
+    "builtin",
+    "zoo",
+    "atla",
+    "gym_compete",
+    "sb3",
+    "trained",
+    "native",
+    "torchscript",
+    "onnx",
+    "py",
+    "waypoints",
+)
 
 
 def _load_zoo(name: str, zoo_dir: Path | None) -> Victim:
@@ -99,6 +112,10 @@ def load_victim(spec: str | Victim, task: Task | GameTask | None = None, *, zoo_
         from .trained import load_trained
 
         victim = load_trained(rest, task)
+    elif scheme == "waypoints":
+        from .waypoints import load_waypoint_victim
+
+        victim = load_waypoint_victim(rest, task)
     elif scheme == "native":
         from .native import load_native_mlp
 
@@ -125,6 +142,9 @@ def _file_digests(scheme: str, rest: str, zoo_dir: Path | None) -> dict[str, str
     """The files a victim spec was read from and their sha256 (a run refuses to resume when one changed)."""
     import hashlib
 
+    if scheme == "waypoints":  # the files of the ant it steers
+        inner, _, inner_rest = rest.partition(":")
+        return _file_digests(inner, inner_rest, zoo_dir)
     if scheme == "zoo":
         from ..zoo import find_entry, resolve_alias
         from ..zoo.manifest import locate
