@@ -65,9 +65,11 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")  # ffmpeg needs a real file
     os.close(fd)
     try:
-        with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", macro_block_size=8) as w:
+        # imageio's FFMPEG writer (typed as Any: imageio's annotations of it differ between releases)
+        writer: Any = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", macro_block_size=8)
+        with writer as w:
             for f in frames:
-                w.append_data(f)  # type: ignore[attr-defined]  # imageio's FFMPEG writer
+                w.append_data(f)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
