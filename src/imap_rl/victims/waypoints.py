@@ -38,29 +38,34 @@ class MazeGeometry:
     """(cells, cells) int: the next cell (flat index) from each cell towards each goal cell (-1: unreachable)."""
 
     def __post_init__(self) -> None:
-        rows, cols = self.free.shape
-        hop = np.full((rows * cols, rows * cols), -1, np.int64)
+        cells = self.free.size
+        hop = np.full((cells, cells), -1, np.int64)
         for goal in np.flatnonzero(self.free.ravel()):
             dist = self._distances(int(goal))
             for cell in np.flatnonzero(dist >= 1):
-                i, j = divmod(int(cell), cols)
-                for ni, nj in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)):
-                    if 0 <= ni < rows and 0 <= nj < cols and dist[ni * cols + nj] == dist[cell] - 1:
-                        hop[goal, cell] = ni * cols + nj
-                        break
+                hop[goal, cell] = next(n for n in self._neighbours(int(cell)) if dist[n] == dist[cell] - 1)
         object.__setattr__(self, "next_hop", hop)
 
-    def _distances(self, goal: int) -> np.ndarray:
+    def _neighbours(self, cell: int) -> list[int]:
+        """The flat indices of the cells above, below, left and right of ``cell`` that lie on the map."""
         rows, cols = self.free.shape
-        dist = np.full(rows * cols, -1, np.int64)
+        i, j = divmod(cell, cols)
+        return [
+            ni * cols + nj
+            for ni, nj in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1))
+            if 0 <= ni < rows and 0 <= nj < cols
+        ]
+
+    def _distances(self, goal: int) -> np.ndarray:
+        """Steps from each cell to ``goal`` over free cells (breadth-first; -1: unreachable or a wall)."""
+        free = self.free.ravel()
+        dist = np.full(free.size, -1, np.int64)
         dist[goal] = 0
         queue = deque([goal])
         while queue:
             cell = queue.popleft()
-            i, j = divmod(cell, cols)
-            for ni, nj in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)):
-                n = ni * cols + nj
-                if 0 <= ni < rows and 0 <= nj < cols and self.free[ni, nj] and dist[n] < 0:
+            for n in self._neighbours(cell):
+                if free[n] and dist[n] < 0:
                     dist[n] = dist[cell] + 1
                     queue.append(n)
         return dist
