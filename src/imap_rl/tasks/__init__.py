@@ -16,10 +16,7 @@ from .registry import (
 
 TASKS.update(GOAL_TASKS)
 waypoints.register()
-#: The waypoint-following ant that maze victims are built from (:mod:`.waypoints`); scored by its return.
-TASKS["ant-waypoints"] = Task(
-    "ant-waypoints", "imap-rl/AntWaypoints-v0", 107, 8, eps=0.1, vel_coef=0.0, alive_coef=0.0, max_episode_steps=1000
-)
+TASKS[waypoints.ANT_WAYPOINTS.name] = waypoints.ANT_WAYPOINTS  # the ant maze victims are built from
 
 __all__ = [
     "GAME_TASKS",

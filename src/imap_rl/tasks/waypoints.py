@@ -20,6 +20,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .registry import Task
+
 #: AntMaze's goal radius.
 REACHED = 0.45
 #: The next waypoint's distance from the ant, uniform in this range (a maze cell is 4 units across).
@@ -42,8 +44,8 @@ class AntWaypoints(gym.Env):
         )
         self.render_mode = render_mode
         self.action_space = self.ant.action_space
-        ant_values = int(np.prod(self.ant.observation_space.shape or (0,)))  # x, y and AntMaze's 105
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ant_values - 2 + 2,), np.float64)
+        # as many values as the ant's: its x, y give way to the waypoint's offset
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, self.ant.observation_space.shape, np.float64)
         self.waypoint = np.zeros(2)
         self.reached = 0
 
@@ -83,3 +85,9 @@ class AntWaypoints(gym.Env):
 def register() -> None:
     if "imap-rl/AntWaypoints-v0" not in gym.registry:
         gym.register("imap-rl/AntWaypoints-v0", entry_point=f"{__name__}:AntWaypoints", max_episode_steps=1000)
+
+
+#: The task that trains the ant (scored by its return; no surrogate reward: it is not attacked in the study).
+ANT_WAYPOINTS = Task(
+    "ant-waypoints", "imap-rl/AntWaypoints-v0", 107, 8, eps=0.1, vel_coef=0.0, alive_coef=0.0, max_episode_steps=1000
+)
