@@ -445,14 +445,13 @@ def _resume(cfg: TrainVictimConfig, staging: Path, record: dict[str, Any], venv:
     venv = VecNormalize.load(str(staging / files["vecnormalize"]), venv.venv)
     algo: Any = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
     model = algo.load(staging / files["model"], env=venv, device="cpu")
-    want = min(SB3_BUFFER_SIZE, cfg.steps + 2 * cfg.envs)
-    if "replay_buffer" in files and model.buffer_size < want:
-        raise ImapError(
-            f"the replay buffer of the checkpoint in {staging} holds {model.buffer_size} steps (sized to the "
-            f"--steps it was started with) and would evict some of {cfg.steps}; resume with --steps "
-            f"{model.buffer_size - 2 * cfg.envs} or less, or continue the finished victim with --init"
-        )
     if "replay_buffer" in files:
+        if model.buffer_size < min(SB3_BUFFER_SIZE, cfg.steps + 2 * cfg.envs):
+            raise ImapError(
+                f"the replay buffer of the checkpoint in {staging} holds {model.buffer_size} steps (sized to the "
+                f"--steps it was started with) and would evict some of {cfg.steps}; resume with --steps "
+                f"{model.buffer_size - 2 * cfg.envs} or less, or continue the finished victim with --init"
+            )
         model.load_replay_buffer(staging / files["replay_buffer"])
     return model, venv
 
