@@ -15,8 +15,10 @@ PPO and SAC learnt to stand still (docs/victims.md); the goal-reaching ant of an
 dataset scripts (LukaszSawala/Farama-Antmaze-Dataset-Generation, `reach_goal_ant.py`) weights its velocity toward
 the goal 10 for the same reason. So weighted, SAC's ant threw itself on its back, where Ant-v5 still counts it
 healthy and pays the healthy reward; here an ant on its back (torso's up axis below the horizontal) is not paid
-it. The episode ends when the ant is unhealthy (torso out of Ant-v5's height range). ``info["waypoints"]`` counts
-the waypoints reached.
+it, and its episode ends there (an ant on its back cannot turn over again). Nothing else ends an episode before
+its 1000 steps: AntMaze ignores Ant-v5's health (the torso's height in [0.2, 1]) and so does this task, which pays
+the healthy reward only inside that range as Ant-v5 does — ended by it, PPO's ant learnt to lunge at a waypoint and
+lose the episode to the jump. ``info["waypoints"]`` counts the waypoints reached.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class AntWaypoints(gym.Env):
         self.ant = AntEnv(
             exclude_current_positions_from_observation=False,
             forward_reward_weight=0.0,
+            terminate_when_unhealthy=False,
             render_mode=render_mode,
             **ant_kwargs,
         )
@@ -91,17 +94,18 @@ class AntWaypoints(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         before = float(np.linalg.norm(self.waypoint - self.ant.data.qpos[:2]))
-        ant_obs, reward, terminated, truncated, info = self.ant.step(action)
+        ant_obs, reward, _, truncated, info = self.ant.step(action)
         after = float(np.linalg.norm(self.waypoint - ant_obs[:2]))
         reward = float(reward) + PROGRESS * (before - after) / self.ant.dt
         info["upright"] = upright(ant_obs[3:7]) > 0
-        if not info["upright"]:  # on its back: Ant-v5 still counts it healthy
+        terminated = not info["upright"]
+        if terminated:  # on its back: Ant-v5 still counts it healthy
             reward -= float(info["reward_survive"])
         if after <= REACHED:
             self.reached += 1
             self._next_waypoint(ant_obs[:2])
         info["waypoints"] = self.reached
-        return self._observe(ant_obs), reward, bool(terminated), bool(truncated), info
+        return self._observe(ant_obs), reward, terminated, bool(truncated), info
 
     def render(self) -> Any:
         return self.ant.render()
