@@ -1,22 +1,45 @@
-"""How many waypoints an ant-waypoints victim reaches: the waypoints reached in each deterministic episode of
-up to 1000 steps with no attack (an episode ends early when the ant falls). docs/victims.md quotes it for the
-ants trained there.
+"""How an ant-waypoints victim walks: the waypoints it reaches in each deterministic episode of up to 1000 steps
+with no attack, how long each episode lasts and how many end on its back (the only early end). docs/victims.md
+quotes it for the ants trained there.
 
-python scripts/waypoints_reached.py --victim trained:ant-waypoints-sac
+python scripts/waypoints_reached.py --victim trained:ant-waypoints-ppo --episodes 10
 """
 
 from __future__ import annotations
 
 import numpy as np
-from _episodes import arguments, episodes
+from _episodes import arguments
+
+from imap_rl.tasks import get_task
+from imap_rl.victims import load_victim
 
 
 def main() -> None:
     args = arguments(__doc__, "ant-waypoints")
-    n = np.array([top for _, top in episodes(args, lambda env, obs: float(env.unwrapped.reached), max)])
+    task = get_task(args.task)
+    victim = load_victim(args.victim, task)
+    env = task.make_env()
+    reached, steps, on_back = [], [], 0
+    try:
+        for episode in range(args.episodes):
+            obs, _ = env.reset(seed=episode)
+            victim.reset(np.array([True]))
+            n = 0
+            while True:
+                obs, _, terminated, truncated, info = env.step(victim.act(victim.normalize(obs[None]))[0])
+                n += 1
+                if terminated or truncated:
+                    break
+            reached.append(info["waypoints"])
+            steps.append(n)
+            on_back += bool(terminated)
+    finally:
+        env.close()
+    r, s = np.array(reached), np.array(steps)
     print(
-        f"{args.victim} on {args.task}, {args.episodes} episodes: waypoints reached median {np.median(n):.0f} "
-        f"(range {n.min():.0f}–{n.max():.0f}), {n.sum():.0f} in all; none in {int((n == 0).sum())} episodes"
+        f"{args.victim} on {args.task}, {args.episodes} episodes: waypoints reached {r.sum()} in all, per episode "
+        f"{', '.join(map(str, r))} (median {np.median(r):.0f}); none in {int((r == 0).sum())} episodes; "
+        f"episode lengths {', '.join(map(str, s))}; {on_back} ended on its back"
     )
 
 
