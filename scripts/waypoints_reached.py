@@ -1,6 +1,6 @@
 """How an ant-waypoints victim walks: the waypoints it reaches in each deterministic episode of up to 1000 steps
-with no attack, how long each episode lasts and how many end on its back (the only early end). docs/victims.md
-quotes it for the ants trained there.
+with no attack, and how many steps of each it spends on its back (the torso's up axis below the horizontal).
+docs/victims.md quotes it for the ants trained there.
 
 python scripts/waypoints_reached.py --victim trained:ant-waypoints-ppo --episodes 10
 """
@@ -19,27 +19,26 @@ def main() -> None:
     task = get_task(args.task)
     victim = load_victim(args.victim, task)
     env = task.make_env()
-    reached, steps, on_back = [], [], 0
+    reached, on_back = [], []
     try:
         for episode in range(args.episodes):
             obs, _ = env.reset(seed=episode)
             victim.reset(np.array([True]))
-            n = 0
+            back = 0
             while True:
                 obs, _, terminated, truncated, info = env.step(victim.act(victim.normalize(obs[None]))[0])
-                n += 1
+                back += not info["upright"]
                 if terminated or truncated:
                     break
             reached.append(info["waypoints"])
-            steps.append(n)
-            on_back += bool(terminated)
+            on_back.append(back)
     finally:
         env.close()
-    r, s = np.array(reached), np.array(steps)
+    r, b = np.array(reached), np.array(on_back)
     print(
         f"{args.victim} on {args.task}, {args.episodes} episodes: waypoints reached {r.sum()} in all, per episode "
         f"{', '.join(map(str, r))} (median {np.median(r):.0f}); none in {int((r == 0).sum())} episodes; "
-        f"episode lengths {', '.join(map(str, s))}; {on_back} ended on its back"
+        f"steps on its back per episode {', '.join(map(str, b))}"
     )
 
 

@@ -65,7 +65,7 @@ def test_the_reward_pays_progress_and_a_reached_waypoint_is_replaced():
     env.close()
 
 
-def test_an_ant_on_its_back_is_not_paid_the_healthy_reward_and_its_episode_ends():
+def test_an_ant_on_its_back_is_not_paid_the_healthy_reward():
     env = get_task("ant-waypoints").make_env()
     env.reset(seed=1)
     u = env.unwrapped
@@ -79,7 +79,7 @@ def test_an_ant_on_its_back_is_not_paid_the_healthy_reward_and_its_episode_ends(
     before = np.linalg.norm(u.waypoint - u.ant.data.qpos[:2])
     _, reward, terminated, _, info = env.step(zero)
     after = np.linalg.norm(u.waypoint - u.ant.data.qpos[:2])
-    assert not info["upright"] and terminated and info["reward_survive"] == 1.0
+    assert not info["upright"] and not terminated and info["reward_survive"] == 1.0
     assert np.isclose(reward, info["reward_ctrl"] + info["reward_contact"] + PROGRESS * (before - after) / u.ant.dt)
     np.testing.assert_allclose(
         upright(np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [np.cos(0.5), 0, np.sin(0.5), 0]])), [1.0, -1.0, np.cos(1.0)]

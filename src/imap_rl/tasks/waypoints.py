@@ -15,10 +15,11 @@ PPO and SAC learnt to stand still (docs/victims.md); the goal-reaching ant of an
 dataset scripts (LukaszSawala/Farama-Antmaze-Dataset-Generation, `reach_goal_ant.py`) weights its velocity toward
 the goal 10 for the same reason. So weighted, SAC's ant threw itself on its back, where Ant-v5 still counts it
 healthy and pays the healthy reward; here an ant on its back (torso's up axis below the horizontal) is not paid
-it, and its episode ends there (an ant on its back cannot turn over again). Nothing else ends an episode before
-its 1000 steps: AntMaze ignores Ant-v5's health (the torso's height in [0.2, 1]) and so does this task, which pays
-the healthy reward only inside that range as Ant-v5 does — ended by it, PPO's ant learnt to lunge at a waypoint and
-lose the episode to the jump. ``info["waypoints"]`` counts the waypoints reached.
+it. Nothing ends an episode before its 1000 steps, as nothing but the goal ends one in AntMaze, which ignores
+Ant-v5's health (the torso's height in [0.2, 1]; the healthy reward is still paid only inside it). While the
+control cost outweighs what an ant earns, as it does early in training, an episode that ends is a reward: ended
+by Ant-v5's height range, PPO's and SAC's ants learnt to jump out of it, and ended on its back, PPO's learnt to
+turn over. ``info["waypoints"]`` counts the waypoints reached.
 """
 
 from __future__ import annotations
@@ -94,18 +95,17 @@ class AntWaypoints(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         before = float(np.linalg.norm(self.waypoint - self.ant.data.qpos[:2]))
-        ant_obs, reward, _, truncated, info = self.ant.step(action)
+        ant_obs, reward, _, truncated, info = self.ant.step(action)  # Ant-v5 never terminates it here
         after = float(np.linalg.norm(self.waypoint - ant_obs[:2]))
         reward = float(reward) + PROGRESS * (before - after) / self.ant.dt
         info["upright"] = upright(ant_obs[3:7]) > 0
-        terminated = not info["upright"]
-        if terminated:  # on its back: Ant-v5 still counts it healthy
+        if not info["upright"]:  # on its back: Ant-v5 still counts it healthy
             reward -= float(info["reward_survive"])
         if after <= REACHED:
             self.reached += 1
             self._next_waypoint(ant_obs[:2])
         info["waypoints"] = self.reached
-        return self._observe(ant_obs), reward, terminated, bool(truncated), info
+        return self._observe(ant_obs), reward, False, bool(truncated), info
 
     def render(self) -> Any:
         return self.ant.render()
