@@ -41,7 +41,8 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     import stable_baselines3 as sb3
 
     # any layer sizes load as a victim; --critics and --lr reach SB3
-    net = ["--net", "32,16", "--critics", "3", "--lr", "5e-4"] if algo == "sac" else []
+    net = ["--net", "32,16", "--critics", "3", "--lr", "5e-4", "--ent-coef", "auto_0.1", "--tau", "0.03"]
+    net = net if algo == "sac" else []
     result = run(
         "train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4", *net
     )
@@ -66,6 +67,8 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
     assert model.learning_rate == (5e-4 if algo == "sac" else 3e-4)
     if algo == "sac":
         assert model.policy.critic.n_critics == 3 and card["config"]["critics"] == 3
+        assert model.tau == 0.03 and model.ent_coef == "auto_0.1" and card["config"]["ent_coef"] == "auto_0.1"
+        assert np.isclose(float(model.log_ent_coef.exp()), 0.1, rtol=0.2)  # learnt from 0.1 (150 steps)
         assert model.buffer_size == 152  # the training's steps and two spare per env, not SB3's 1M
     obs = np.random.default_rng(0).normal(size=(5, 11))
     nobs = victim.normalize(obs)
@@ -90,6 +93,12 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--critics", "2"], "--critics sets SAC's Q-networks: add --algo sac"),
         (["--algo", "sac", "--critics", "-1"], "--critics must be"),
         (["--lr", "-1e-3"], "--lr must be"),
+        (["--ent-coef", "auto"], "--ent-coef is a setting of SAC: add --algo sac"),
+        (["--tau", "0.01"], "--tau is a setting of SAC: add --algo sac"),
+        (["--algo", "sac", "--ent-coef", "auto_x"], "--ent-coef takes auto, auto_X or a number X"),
+        (["--algo", "sac", "--ent-coef", "-0.1"], "--ent-coef takes auto, auto_X or a number X"),
+        (["--algo", "sac", "--ent-coef", "auto_0"], "--ent-coef takes auto, auto_X or a number X"),
+        (["--algo", "sac", "--tau", "1.5"], "--tau must be"),
         (["--torch-threads", "0"], "--torch-threads must be"),
     ]
     for args, message in cases:
@@ -255,3 +264,14 @@ def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry)
     assert progress.exists()
     card = train_victim(TrainVictimConfig(steps=250, **cfg)).card
     assert card["steps"] == 250 and card["config"]["steps"] == 250
+
+
+def test_a_checkpoint_older_than_a_setting_resumes_with_its_default():
+    from dataclasses import asdict
+
+    from imap_rl.victim_training import TrainVictimConfig, _settings
+
+    cfg = asdict(TrainVictimConfig(task="ant-waypoints", algo="sac"))
+    older = {k: v for k, v in cfg.items() if k not in ("ent_coef", "tau")}
+    assert _settings(older) == _settings(cfg)
+    assert _settings({**older, "tau": 0.03}) != _settings(cfg)

@@ -77,6 +77,11 @@ class TrainVictimConfig:
     """SAC's Q-networks (0: SB3's 2, double Q; with --her 1, rl-zoo's FetchReach setting)."""
     lr: float = 0.0
     """Learning rate (0: SB3's 3e-4; with --her 1e-3, rl-zoo's FetchReach setting)."""
+    ent_coef: str = ""
+    """SAC's entropy coefficient as SB3 takes it: auto (learnt, from 1), auto_X (learnt, from X) or a fixed
+    number (default: SB3's auto)."""
+    tau: float = 0.0
+    """SAC's target-network update rate (0: SB3's 0.005)."""
     name: str = ""
     """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
     eval_episodes: int = 200
@@ -112,6 +117,11 @@ class TrainVictimConfig:
         check_range("--lr", self.lr, 0.0)
         if self.critics and self.algo != "sac":
             raise ImapError("--critics sets SAC's Q-networks: add --algo sac")
+        check_range("--tau", self.tau, 0.0, 1.0)
+        for flag, value in (("--ent-coef", self.ent_coef), ("--tau", self.tau)):
+            if value and self.algo != "sac":
+                raise ImapError(f"{flag} is a setting of SAC: add --algo sac")
+        self.entropy_coefficient  # noqa: B018 — raises on a malformed --ent-coef
         self.hidden_sizes  # noqa: B018 — raises on a malformed --net
         from .tasks import GoalTask
 
@@ -135,6 +145,22 @@ class TrainVictimConfig:
         if self.gamma is not None:
             return self.gamma
         return float(HER_SETTINGS["gamma"]) if self.her else 0.99
+
+    @property
+    def entropy_coefficient(self) -> str | float | None:
+        """``ent_coef`` as SB3 takes it (None: SB3's default)."""
+        if not self.ent_coef:
+            return None
+        text = self.ent_coef.removeprefix("auto_") if self.ent_coef.startswith("auto_") else self.ent_coef
+        if text == "auto":
+            return "auto"
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not value > 0 or value == float("inf"):
+            raise ImapError(f"--ent-coef takes auto, auto_X or a number X, with X > 0; got {self.ent_coef!r}")
+        return self.ent_coef if self.ent_coef.startswith("auto_") else value
 
     @property
     def hidden_sizes(self) -> list[int] | None:
@@ -212,7 +238,12 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr, **buffer},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
-    extra = {**lr, **({"policy_kwargs": policy} if policy else {}), **(buffer if cfg.algo == "sac" else {})}
+    sac = {
+        **buffer,
+        **({"ent_coef": cfg.entropy_coefficient} if cfg.ent_coef else {}),
+        **({"tau": cfg.tau} if cfg.tau else {}),
+    }
+    extra = {**lr, **({"policy_kwargs": policy} if policy else {}), **(sac if cfg.algo == "sac" else {})}
     return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0, **extra)
 
 
@@ -406,7 +437,8 @@ training may be extended, or cut short down to its checkpoint's steps; SB3's def
 
 
 def _settings(config: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in config.items() if k not in RUN_ONLY}
+    """The settings a resume must share, a field a checkpoint's config predates taking its default."""
+    return {k: v for k, v in {**asdict(TrainVictimConfig()), **config}.items() if k not in RUN_ONLY}
 
 
 def _read_progress(staging: Path, cfg: TrainVictimConfig) -> dict[str, Any] | None:
