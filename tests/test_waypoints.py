@@ -65,7 +65,7 @@ def test_the_reward_pays_progress_and_a_reached_waypoint_is_replaced():
     env.close()
 
 
-def test_an_ant_on_its_back_is_not_paid_the_healthy_reward():
+def test_upright_says_whether_the_ant_is_on_its_back_and_ant_v5s_healthy_reward_is_paid_either_way():
     env = get_task("ant-waypoints").make_env()
     env.reset(seed=1)
     u = env.unwrapped
@@ -74,13 +74,16 @@ def test_an_ant_on_its_back_is_not_paid_the_healthy_reward():
     assert info["upright"] and info["reward_survive"] == 1.0 and not terminated
     qpos, qvel = u.ant.data.qpos.copy(), u.ant.data.qvel.copy()
     qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # turned over about x: up axis pointing down
-    qpos[2] = 0.5  # within Ant-v5's healthy height: Ant-v5 would go on
+    qpos[2] = 0.5  # within Ant-v5's healthy height
     u.ant.set_state(qpos, qvel)
     before = np.linalg.norm(u.waypoint - u.ant.data.qpos[:2])
     _, reward, terminated, _, info = env.step(zero)
     after = np.linalg.norm(u.waypoint - u.ant.data.qpos[:2])
     assert not info["upright"] and not terminated and info["reward_survive"] == 1.0
-    assert np.isclose(reward, info["reward_ctrl"] + info["reward_contact"] + PROGRESS * (before - after) / u.ant.dt)
+    assert np.isclose(
+        reward,
+        1.0 + info["reward_ctrl"] + info["reward_contact"] + PROGRESS * (before - after) / u.ant.dt,
+    )
     np.testing.assert_allclose(
         upright(np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [np.cos(0.5), 0, np.sin(0.5), 0]])), [1.0, -1.0, np.cos(1.0)]
     )

@@ -13,13 +13,14 @@ the waypoint, weighted 10: healthy reward − control and contact costs + 10 · 
 dt. With Ant-v5's weight of 1 the healthy reward outweighs what a slow, turning ant gains by walking, and SB3's
 PPO and SAC learnt to stand still (docs/victims.md); the goal-reaching ant of an AntMaze-v5 port of Minari's
 dataset scripts (LukaszSawala/Farama-Antmaze-Dataset-Generation, `reach_goal_ant.py`) weights its velocity toward
-the goal 10 for the same reason. So weighted, SAC's ant threw itself on its back, where Ant-v5 still counts it
-healthy and pays the healthy reward; here an ant on its back (torso's up axis below the horizontal) is not paid
-it. Nothing ends an episode before its 1000 steps, as nothing but the goal ends one in AntMaze, which ignores
-Ant-v5's health (the torso's height in [0.2, 1]; the healthy reward is still paid only inside it). While the
-control cost outweighs what an ant earns, as it does early in training, an episode that ends is a reward: ended
-by Ant-v5's height range, PPO's and SAC's ants learnt to jump out of it, and ended on its back, PPO's learnt to
-turn over. ``info["waypoints"]`` counts the waypoints reached.
+the goal 10 for the same reason (its SAC's training log: a return of ~16,000 per 1000 steps, ~1.5 units a second
+toward the goal, after ~15M steps). Nothing ends an episode
+before its 1000 steps, as nothing but the goal ends one in AntMaze, which ignores Ant-v5's health (the torso's
+height in [0.2, 1]; the healthy reward is still paid only inside it): while the control cost outweighs what an
+ant earns, as it does early in training, an episode that ends is a reward, and ended by Ant-v5's height range,
+PPO's and SAC's ants learnt to jump out of it. ``info["upright"]`` says whether the torso's up axis points above
+the horizontal (an ant acting at random lies on its back for most of an episode; paying it no healthy reward
+there did not help SAC or PPO learn, docs/victims.md). ``info["waypoints"]`` counts the waypoints reached.
 """
 
 from __future__ import annotations
@@ -99,8 +100,6 @@ class AntWaypoints(gym.Env):
         after = float(np.linalg.norm(self.waypoint - ant_obs[:2]))
         reward = float(reward) + PROGRESS * (before - after) / self.ant.dt
         info["upright"] = upright(ant_obs[3:7]) > 0
-        if not info["upright"]:  # on its back: Ant-v5 still counts it healthy
-            reward -= float(info["reward_survive"])
         if after <= REACHED:
             self.reached += 1
             self._next_waypoint(ant_obs[:2])
