@@ -14,11 +14,10 @@ dt. With Ant-v5's weight of 1 the healthy reward outweighs what a slow, turning 
 PPO and SAC learnt to stand still (docs/victims.md); the goal-reaching ant of an AntMaze-v5 port of Minari's
 dataset scripts (LukaszSawala/Farama-Antmaze-Dataset-Generation, `reach_goal_ant.py`) weights its velocity toward
 the goal 10 for the same reason (its SAC's training log: a return of ~16,000 per 1000 steps, ~1.5 units a second
-toward the goal, after ~15M steps). Nothing ends an episode
-before its 1000 steps, as nothing but the goal ends one in AntMaze, which ignores Ant-v5's health (the torso's
-height in [0.2, 1]; the healthy reward is still paid only inside it): while the control cost outweighs what an
-ant earns, as it does early in training, an episode that ends is a reward, and ended by Ant-v5's height range,
-PPO's and SAC's ants learnt to jump out of it. ``info["upright"]`` says whether the torso's up axis points above
+toward the goal, after ~15M steps). Nothing ends an episode before its 1000 steps, as nothing but the goal ends
+one in AntMaze, which ignores Ant-v5's health (the torso's height in [0.2, 1]; the healthy reward is still paid
+only inside it): while the control cost outweighs what an ant earns, as it does early in training, an episode
+that ends is a reward, and ended by Ant-v5's height range, PPO's and SAC's ants learnt to jump out of it. ``info["upright"]`` says whether the torso's up axis points above
 the horizontal (an ant acting at random lies on its back for most of an episode; paying it no healthy reward
 there did not help SAC or PPO learn, docs/victims.md). ``info["waypoints"]`` counts the waypoints reached.
 """
