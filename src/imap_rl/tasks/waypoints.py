@@ -17,9 +17,10 @@ the goal 10 for the same reason (its SAC's training log: a return of ~16,000 per
 toward the goal, after ~15M steps). Nothing ends an episode before its 1000 steps, as nothing but the goal ends
 one in AntMaze, which ignores Ant-v5's health (the torso's height in [0.2, 1]; the healthy reward is still paid
 only inside it): while the control cost outweighs what an ant earns, as it does early in training, an episode
-that ends is a reward, and ended by Ant-v5's height range, PPO's and SAC's ants learnt to jump out of it. ``info["upright"]`` says whether the torso's up axis points above
-the horizontal (an ant acting at random lies on its back for most of an episode; paying it no healthy reward
-there did not help SAC or PPO learn, docs/victims.md). ``info["waypoints"]`` counts the waypoints reached.
+that ends is a reward, and ended by Ant-v5's height range, PPO's and SAC's ants learnt to jump out of it.
+``info["upright"]`` says whether the torso's up axis points above the horizontal (an ant acting at random lies on
+its back for most of an episode; paying it no healthy reward there did not help SAC or PPO learn,
+docs/victims.md). ``info["waypoints"]`` counts the waypoints reached.
 """
 
 from __future__ import annotations
