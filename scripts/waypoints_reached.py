@@ -8,33 +8,23 @@ python scripts/waypoints_reached.py --victim trained:ant-waypoints-ppo --episode
 from __future__ import annotations
 
 import numpy as np
-from _episodes import arguments
+from _episodes import arguments, episodes
 
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
+from imap_rl.tasks.waypoints import upright
 
 
 def main() -> None:
     args = arguments(__doc__, "ant-waypoints")
-    task = get_task(args.task)
-    victim = load_victim(args.victim, task)
-    env = task.make_env()
-    reached, on_back = [], []
-    try:
-        for episode in range(args.episodes):
-            obs, _ = env.reset(seed=episode)
-            victim.reset(np.array([True]))
-            back = 0
-            while True:
-                obs, _, terminated, truncated, info = env.step(victim.act(victim.normalize(obs[None]))[0])
-                back += not info["upright"]
-                if terminated or truncated:
-                    break
-            reached.append(info["waypoints"])
-            on_back.append(back)
-    finally:
-        env.close()
-    r, b = np.array(reached), np.array(on_back)
+
+    def watch(env, obs: np.ndarray) -> np.ndarray:  # waypoints reached so far, and 1 for a step on its back
+        u = env.unwrapped
+        return np.array([u.reached, float(upright(u.ant.data.qpos[3:7]) <= 0)])
+
+    def best(top: np.ndarray, now: np.ndarray) -> np.ndarray:
+        return np.array([max(top[0], now[0]), top[1] + now[1]])
+
+    tops = np.array([top for _, top in episodes(args, watch, best)], np.int64)
+    r, b = tops[:, 0], tops[:, 1]
     print(
         f"{args.victim} on {args.task}, {args.episodes} episodes: waypoints reached {r.sum()} in all, per episode "
         f"{', '.join(map(str, r))} (median {np.median(r):.0f}); none in {int((r == 0).sum())} episodes; "

@@ -151,7 +151,7 @@ class TrainVictimConfig:
         """``ent_coef`` as SB3 takes it (None: SB3's default)."""
         if not self.ent_coef:
             return None
-        text = self.ent_coef.removeprefix("auto_") if self.ent_coef.startswith("auto_") else self.ent_coef
+        text = self.ent_coef.removeprefix("auto_")
         if text == "auto":
             return "auto"
         try:
