@@ -128,6 +128,10 @@ def test_a_her_victim_trains_registers_and_acts_as_sb3_predicts(tmp_path, monkey
         "1100",
         "--eval-episodes",
         "4",
+        "--tau",
+        "0.02",
+        "--learning-starts",
+        "500",
     ]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
@@ -138,6 +142,7 @@ def test_a_her_victim_trains_registers_and_acts_as_sb3_predicts(tmp_path, monkey
     victim = load_victim("trained:fetch-reach-sac-s0", task)
     env = task.make_goal_env()
     model = SAC.load(folder / "model.zip", env=make_vec_env(task.make_goal_env, n_envs=1), device="cpu")
+    assert model.tau == 0.02 and model.learning_starts == 500  # SAC options given reach SB3 under --her too
     with open(folder / "vecnormalize.pkl", "rb") as f:  # our own file, written by this test
         vecnorm = pickle.load(f)
     for seed in range(3):

@@ -40,9 +40,11 @@ def _one_error_line(result):
 def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, algo):
     import stable_baselines3 as sb3
 
+    from imap_rl.victims.sb3 import _read_vecnormalize
+
     # any layer sizes load as a victim; --critics and --lr reach SB3
     net = ["--net", "32,16", "--critics", "3", "--lr", "5e-4", "--ent-coef", "auto_0.1", "--tau", "0.03"]
-    net = net if algo == "sac" else []
+    net = [*net, "--action-noise", "0.3", "--learning-starts", "50", "--no-norm-reward"] if algo == "sac" else []
     result = run(
         "train-victim", "--task", "sparse-hopper", "--algo", algo, "--steps", "150", "--eval-episodes", "4", *net
     )
@@ -70,6 +72,9 @@ def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, alg
         assert model.tau == 0.03 and model.ent_coef == "auto_0.1" and card["config"]["ent_coef"] == "auto_0.1"
         assert np.isclose(float(model.log_ent_coef.exp()), 0.1, rtol=0.2)  # learnt from 0.1 (150 steps)
         assert model.buffer_size == 152  # the training's steps and two spare per env, not SB3's 1M
+        assert model.learning_starts == 50 and np.allclose(model.action_noise._sigma, np.full(3, 0.3))
+    # rewards scaled by their return statistics unless --no-norm-reward
+    assert _read_vecnormalize(folder / "vecnormalize.pkl").get("norm_reward") == (algo == "ppo")
     obs = np.random.default_rng(0).normal(size=(5, 11))
     nobs = victim.normalize(obs)
     want, _ = model.predict(nobs, deterministic=True)
@@ -99,6 +104,10 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--algo", "sac", "--ent-coef", "-0.1"], "--ent-coef takes auto, auto_X or a number X"),
         (["--algo", "sac", "--ent-coef", "auto_0"], "--ent-coef takes auto, auto_X or a number X"),
         (["--algo", "sac", "--tau", "1.5"], "--tau must be"),
+        (["--action-noise", "0.3"], "--action-noise is a setting of SAC: add --algo sac"),
+        (["--learning-starts", "10"], "--learning-starts is a setting of SAC: add --algo sac"),
+        (["--algo", "sac", "--action-noise", "-0.3"], "--action-noise must be"),
+        (["--algo", "sac", "--learning-starts", "-1"], "--learning-starts must be"),
         (["--torch-threads", "0"], "--torch-threads must be"),
     ]
     for args, message in cases:

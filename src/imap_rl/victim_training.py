@@ -1,9 +1,9 @@
 """``imap-rl train-victim``: train a victim with Stable-Baselines3, measure it, register it by name.
 
 The training is plain SB3 (``PPO`` or ``SAC`` with ``MlpPolicy`` and their library defaults, the
-env wrapped in ``Monitor`` and ``VecNormalize``): imap-rl adds no layer to the training loop, only
-the task's environment, a progress line, a measured card and a registry entry. ``--her`` (SAC on a
-goal-conditioned task) trains ``MultiInputPolicy`` on the dict observations with a
+env wrapped in ``Monitor`` and ``VecNormalize``, of the rewards too unless ``--no-norm-reward``): imap-rl
+adds no layer to the training loop, only the task's environment, a progress line, a measured card and a
+registry entry. ``--her`` (SAC on a goal-conditioned task) trains ``MultiInputPolicy`` on the dict observations with a
 ``HerReplayBuffer`` (future strategy, 4 sampled goals) and the settings in :data:`HER_SETTINGS`. A victim is trained
 on its task's environment and that environment's own reward (a sparse task's goal is applied by the
 threat, not by its env: a sparse task's victim trains on the dense reward, with the sparse task's
@@ -82,6 +82,14 @@ class TrainVictimConfig:
     number (default: SB3's auto)."""
     tau: float = 0.0
     """SAC's target-network update rate (0: SB3's 0.005)."""
+    action_noise: float = 0.0
+    """SAC: standard deviation of Gaussian noise added to its actions while it collects, on the [−1, 1] action
+    scale (SB3's NormalActionNoise; 0: none, SB3's default)."""
+    learning_starts: int = 0
+    """SAC: steps of uniform random actions before the first gradient step (0: SB3's 100; with --her 1000)."""
+    norm_reward: bool = True
+    """Scale the rewards SB3 learns from by VecNormalize's running return statistics (--no-norm-reward: the
+    env's rewards as they are). Never with --her, whose rewards are the env's sparse −1/0."""
     name: str = ""
     """Registry name (default: <task>-<algo>-s<seed>); --victim trained:NAME finds it."""
     eval_episodes: int = 200
@@ -118,7 +126,15 @@ class TrainVictimConfig:
         if self.critics and self.algo != "sac":
             raise ImapError("--critics sets SAC's Q-networks: add --algo sac")
         check_range("--tau", self.tau, 0.0, 1.0)
-        for flag, value in (("--ent-coef", self.ent_coef), ("--tau", self.tau)):
+        check_range("--action-noise", self.action_noise, 0.0)
+        check_range("--learning-starts", self.learning_starts, 0, integer=True)
+        sac_only = (
+            ("--ent-coef", self.ent_coef),
+            ("--tau", self.tau),
+            ("--action-noise", self.action_noise),
+            ("--learning-starts", self.learning_starts),
+        )
+        for flag, value in sac_only:
             if value and self.algo != "sac":
                 raise ImapError(f"{flag} is a setting of SAC: add --algo sac")
         self.entropy_coefficient  # noqa: B018 — raises on a malformed --ent-coef
@@ -225,6 +241,13 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
         **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),
         **({"n_critics": cfg.critics} if cfg.critics else {}),
     }
+    sac = {  # the SAC options given, over the defaults (SB3's, or HER_SETTINGS' with --her)
+        **buffer,
+        **({"ent_coef": cfg.entropy_coefficient} if cfg.ent_coef else {}),
+        **({"tau": cfg.tau} if cfg.tau else {}),
+        **({"learning_starts": cfg.learning_starts} if cfg.learning_starts else {}),
+        **({"action_noise": _action_noise(cfg.action_noise, venv)} if cfg.action_noise else {}),
+    }
     if cfg.her:
         policy_kwargs = {**HER_SETTINGS["policy_kwargs"], **policy}
         return sb3.SAC(
@@ -235,16 +258,19 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
             seed=cfg.seed,
             device="cpu",
             verbose=0,
-            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr, **buffer},
+            **{**HER_SETTINGS, "gamma": cfg.discount, "policy_kwargs": policy_kwargs, **lr, **sac},
         )
     algo = {"ppo": sb3.PPO, "sac": sb3.SAC}[cfg.algo]
-    sac = {
-        **buffer,
-        **({"ent_coef": cfg.entropy_coefficient} if cfg.ent_coef else {}),
-        **({"tau": cfg.tau} if cfg.tau else {}),
-    }
     extra = {**lr, **({"policy_kwargs": policy} if policy else {}), **(sac if cfg.algo == "sac" else {})}
     return algo("MlpPolicy", venv, gamma=cfg.discount, seed=cfg.seed, device="cpu", verbose=0, **extra)
+
+
+def _action_noise(sigma: float, venv: Any) -> Any:
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    n = int(np.prod(venv.action_space.shape))
+    return NormalActionNoise(mean=np.zeros(n), sigma=np.full(n, sigma))
 
 
 def make_training_env(cfg: TrainVictimConfig) -> Any:
@@ -259,7 +285,8 @@ def make_training_env(cfg: TrainVictimConfig) -> Any:
         venv = make_vec_env(task.make_her_env, n_envs=cfg.envs, seed=cfg.seed)
         return VecNormalize(venv, gamma=cfg.discount, norm_reward=False)
     # the env's own (dense) reward; a sparse task's goal lives in the threat, not in its env
-    return VecNormalize(make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed), gamma=cfg.discount)
+    venv = make_vec_env(task.make_env, n_envs=cfg.envs, seed=cfg.seed)
+    return VecNormalize(venv, gamma=cfg.discount, norm_reward=cfg.norm_reward)
 
 
 PROGRESS = "progress.json"
