@@ -45,7 +45,7 @@ def say(text: str, *, err: bool = False) -> None:
     """One line of plain text (a log line, a path) on stdout, or stderr with ``err``: folded to a terminal's
     width, whole in a log or a pipe."""
     out = err_console if err else console
-    out.print(text, highlight=False, markup=False, soft_wrap=not out.is_terminal)
+    out.print(text, highlight=False, markup=False, emoji=False, soft_wrap=not out.is_terminal)
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -683,6 +683,25 @@ def train_victim(**options: Any) -> None:
 
 
 app.command("train-victim")(user_errors(with_options(train_victim, dataclass_options(TrainVictimConfig))))
+
+
+@app.command("pack-victim")
+@user_errors
+def pack_victim(
+    name: str = typer.Argument(..., help="A trained victim (its registry name, or a path to its folder)."),
+    out: Path = typer.Option(..., help="Folder to write <out>/<NAME>/ in (e.g. src/imap_rl/victims/data/trained)."),
+) -> None:
+    """Write a trained victim as attacks read it: its acting network only (SAC's actor, PPO's policy), without
+    the critics and optimiser states a further training needs. It loads and acts as the full victim does
+    (--victim trained:OUT/NAME, or registered by name where OUT is the registry); --init refuses it."""
+    import json
+
+    from .victims.trained import CARD, MODEL, pack
+
+    dest = pack(name, out)
+    before = json.loads((dest / CARD).read_text())["packed"]["from_bytes"]
+    after = (dest / MODEL).stat().st_size
+    say(f"packed trained:{name}: {MODEL} {before / 1e6:.2f} MB → {after / 1e6:.2f} MB · {dest}")
 
 
 @zoo_app.command("list")

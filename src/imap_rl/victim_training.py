@@ -198,6 +198,11 @@ class TrainVictimConfig:
         if not self.init.startswith("trained:") or self.init == "trained:":
             raise ImapError(f"--init takes trained:NAME, a victim train-victim made; got {self.init!r}")
         folder, card = verified(self.init.removeprefix("trained:"))
+        if card.get("packed"):
+            raise ImapError(
+                f"--init {self.init} is a packed victim (its acting network only, no critics or optimiser "
+                "states); start from the full victim train-victim registered"
+            )
         theirs = card.get("config", {})
         if card.get("algo") != self.algo or bool(theirs.get("her")) != self.her:
             how = f"{card.get('algo')}{' with --her' if theirs.get('her') else ''}"

@@ -14,6 +14,12 @@ then the model read with the pickle-free SB3 loader (:mod:`.sb3`).
 
 The registry is ``$IMAP_RL_VICTIMS``, else ``~/.local/share/imap-rl/victims``; the victims that ship
 with the package live in ``imap_rl/victims/data/trained`` and are found after it.
+
+``imap-rl pack-victim NAME --out DIR`` (:func:`pack`) writes the victim as an attack reads it: the model zip
+with the policy's acting network only (SAC's actor; PPO's policy layers and ``log_std``), without the critics
+and optimiser states that only a further training needs — a SAC victim of four 256-unit layers shrinks from
+~12 MB to under 1 MB. Its card is the original's with the new sha256 and a ``packed`` entry naming the full
+files' sha256; it loads, and acts, as the full victim does, and ``--init`` refuses it.
 """
 
 from __future__ import annotations
@@ -105,6 +111,73 @@ def trained_files(name: str) -> dict[str, str]:
     """The files of trained victim ``name`` with their sha256 (a run records them)."""
     folder = locate(name)
     return {str(folder / f): sha256(folder / f) for f in (CARD, MODEL, VECNORM) if (folder / f).is_file()}
+
+
+#: The state-dict keys an attack reads (:mod:`.sb3`): SAC's actor; PPO's and A2C's policy layers and log_std.
+ACTING_KEYS: tuple[str, ...] = ("actor.", "mlp_extractor.policy_net.", "action_net.", "log_std")
+#: The members of a packed model zip besides ``policy.pth``, copied as they are.
+PACKED_MEMBERS: tuple[str, ...] = ("data", "_stable_baselines3_version")
+
+
+def pack(name: str, out: Path) -> Path:
+    """Write trained victim ``name`` to ``out/<name>/`` with its acting network only (module docstring);
+    returns that folder. Refuses a victim already packed and an existing destination; writes nothing then."""
+    import io
+    import shutil
+    import zipfile
+
+    import torch
+
+    from ..io import atomic_write_json, check_writable
+    from .sb3 import read_sb3_zip
+
+    folder, card = verified(name)
+    if card.get("packed"):
+        raise ImapError(f"trained victim {name} is packed already (its acting network only)")
+    out = Path(out)
+    check_writable(out, "--out", folder=True)
+    dest = out / folder.name
+    if dest.exists():
+        raise ImapError(f"{dest} exists; refusing to overwrite it (remove it or choose another --out)")
+    _, state = read_sb3_zip(folder / MODEL)
+    acting = {k: v.clone() for k, v in state.items() if k.startswith(ACTING_KEYS)}
+    if not any(k.startswith(("actor.mu.", "action_net.")) for k in acting):
+        raise ImapError(f"trained victim {name}: its model holds no SAC actor or PPO policy to pack")
+    weights = io.BytesIO()
+    torch.save(acting, weights)
+    packed = io.BytesIO()
+    with zipfile.ZipFile(folder / MODEL) as full, zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as z:
+        members = set(full.namelist())
+        for member in PACKED_MEMBERS:
+            if member in members:  # a fixed date: the same victim packs to the same bytes
+                z.writestr(zipfile.ZipInfo(member, (1980, 1, 1, 0, 0, 0)), full.read(member), zipfile.ZIP_DEFLATED)
+        z.writestr(zipfile.ZipInfo("policy.pth", (1980, 1, 1, 0, 0, 0)), weights.getvalue(), zipfile.ZIP_DEFLATED)
+    staging = out / f".{folder.name}.packing"
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        staging.mkdir(parents=True)
+        (staging / MODEL).write_bytes(packed.getvalue())
+        files = [MODEL]
+        if (folder / VECNORM).is_file():
+            shutil.copyfile(folder / VECNORM, staging / VECNORM)
+            files.append(VECNORM)
+        atomic_write_json(
+            staging / CARD,
+            {
+                **card,
+                "sha256": {f: sha256(staging / f) for f in files},
+                "packed": {
+                    "kept": sorted(acting),
+                    "from_sha256": card.get("sha256", {}),
+                    "from_bytes": (folder / MODEL).stat().st_size,
+                },
+            },
+        )
+        staging.rename(dest)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return dest
 
 
 def registered() -> dict[str, str]:
