@@ -167,7 +167,11 @@ def test_tasks_lists_every_task_with_its_victims(zoo, tmp_path):
     table = run("tasks", env={"COLUMNS": "80", "IMAP_RL_VICTIMS": str(tmp_path)})
     assert table.returncode == 0 and "kick-and-defend" in table.stdout
     # a task without a victim here says how to train one (with HER on a goal task)
-    assert "ant-umaze: none here (train one: imap-rl train-victim --task ant-umaze --algo sac --her)" in table.stdout
+    assert (
+        "point-medium: none here (train one: imap-rl train-victim --task point-medium --algo sac --her)" in table.stdout
+    )
+    # the maze tasks list the shipped waypoint ant with its planner
+    assert infos["ant-4rooms"]["victims"] == ["waypoints:trained:ant-waypoints-sac-port"]
     assert "sparse-humanoid: none here (train one: imap-rl train-victim --task sparse-humanoid)" in table.stdout
 
 

@@ -168,6 +168,6 @@ def test_goal_tasks_restart_their_environments_on_resume():
 
 
 def test_a_task_without_a_default_victim_says_how_to_get_one():
-    r = CliRunner().invoke(app, ["evaluate", "--task", "ant-umaze", "--episodes", "1"])
-    assert r.exit_code == 2 and r.output.startswith("error: task ant-umaze has no default victim"), r.output
-    assert "imap-rl train-victim --task ant-umaze --algo sac --her" in r.output
+    r = CliRunner().invoke(app, ["evaluate", "--task", "point-medium", "--episodes", "1"])
+    assert r.exit_code == 2 and r.output.startswith("error: task point-medium has no default victim"), r.output
+    assert "imap-rl train-victim --task point-medium --algo sac --her" in r.output

@@ -89,3 +89,26 @@ def test_a_waypoints_victim_needs_a_maze_task():
         load_waypoint_victim("builtin:hopper", get_task("sparse-hopper"))
     with pytest.raises(ImapError, match="expects 11-dim observations, but task ant-waypoints gives 107"):
         load_waypoint_victim("builtin:hopper", get_task("ant-umaze"))
+
+
+def test_the_shipped_waypoint_ant_reaches_the_goal_of_both_mazes(tmp_path, monkeypatch):
+    """The AntMaze tasks' default victim (the packed ant of docs/victims.md, sha256-checked through its card)
+    walks to its goal: 86.5 % of 200 U-maze and 63.5 % of 200 four-rooms episodes as measured; a still ant
+    reaches none."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from imap_rl.cli import app
+    from imap_rl.victims.trained import verified
+
+    monkeypatch.setenv("IMAP_RL_VICTIMS", str(tmp_path / "empty"))  # the package's copy, not a registry's
+    folder, card = verified("ant-waypoints-sac-port", get_task("ant-waypoints"))
+    assert "packed" in card and folder.parts[-3:-1] == ("data", "trained")
+    for task, episodes, least in (("ant-umaze", 20, 0.6), ("ant-4rooms", 10, 0.3)):
+        out = tmp_path / f"{task}.json"
+        args = ["evaluate", "--task", task, "--episodes", str(episodes), "--attack", "none", "--out", str(out)]
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 0, r.output
+        summary = json.loads(out.read_text())["results"]["none"]["summary"]
+        assert summary["success"] >= least, (task, summary)

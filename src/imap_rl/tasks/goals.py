@@ -252,6 +252,10 @@ def _goal_task(
     )
 
 
+#: The AntMaze tasks' default victim: the shipped ``ant-waypoints`` ant steered by the shortest-path planner
+#: (:mod:`imap_rl.victims.waypoints`; docs/victims.md, "The waypoint ant").
+WAYPOINT_ANT = "waypoints:trained:ant-waypoints-sac-port"
+
 #: A maze episode ends at the goal in the task; HER trains on the continuing form (:meth:`GoalTask.make_her_env`).
 _MAZE: dict[str, Any] = {"continuing_task": False, "her_env_kwargs": {"continuing_task": True}}
 
@@ -261,8 +265,8 @@ GOAL_TASKS: dict[str, GoalTask] = {
     for t in [
         _goal_task("point-umaze", "PointMaze_UMaze-v3", 8, 2, 300, victim="trained:point-umaze-sac-her", **_MAZE),
         _goal_task("point-medium", "PointMaze_Medium-v3", 8, 2, 600, **_MAZE),
-        _goal_task("ant-umaze", "AntMaze_UMaze-v5", 109, 8, 700, **_MAZE),
-        _goal_task("ant-4rooms", "AntMaze_UMaze-v5", 109, 8, 1000, maze_map=FOUR_ROOMS, **_MAZE),
+        _goal_task("ant-umaze", "AntMaze_UMaze-v5", 109, 8, 700, victim=WAYPOINT_ANT, **_MAZE),
+        _goal_task("ant-4rooms", "AntMaze_UMaze-v5", 109, 8, 1000, maze_map=FOUR_ROOMS, victim=WAYPOINT_ANT, **_MAZE),
         _goal_task("fetch-reach", "imap-rl/FetchReach-v4", 16, 4, 50, victim="trained:fetch-reach-sac-her"),
     ]
 }
