@@ -172,7 +172,11 @@ def test_tasks_lists_every_task_with_its_victims(zoo, tmp_path):
     )
     # the maze tasks list the shipped waypoint ant with its planner
     assert infos["ant-4rooms"]["victims"] == ["waypoints:trained:ant-waypoints-sac-port"]
-    assert "sparse-humanoid: none here (train one: imap-rl train-victim --task sparse-humanoid)" in table.stdout
+    assert (
+        "sparse-humanoid-standup: none here (train one: imap-rl train-victim --task sparse-humanoid-standup)"
+        in table.stdout
+    )
+    assert "trained:sparse-humanoid-sac" in infos["sparse-humanoid"]["victims"]  # shipped, packed
 
 
 def test_error_lines_print_brackets_in_messages_and_paths_as_they_are(tmp_path):

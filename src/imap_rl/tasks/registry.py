@@ -230,8 +230,9 @@ def sparse_task(name: str, goal: Goal, dense: Task) -> Task:
 TASKS.update({name: sparse_task(name, goal, TASKS[dense]) for name, (goal, dense) in SPARSE_GOALS.items()})
 
 # Humanoid and HumanoidStandup have no public victims: only their sparse tasks are registered, and their
-# victims come from `imap-rl train-victim` (victim_task names what a victim card must say). The paper
-# gives no ε for them; 0.15 is this project's choice (as for HalfCheetah and Ant).
+# victims come from `imap-rl train-victim` (victim_task names what a victim card must say); sparse-humanoid's
+# ships packed (docs/victims.md). The paper gives no ε for them; 0.15 is this project's choice (as for
+# HalfCheetah and Ant).
 TASKS.update(
     {
         t.name: t
@@ -247,6 +248,7 @@ TASKS.update(
                 max_episode_steps=SPARSE_HORIZON,
                 goal=Goal("x", 5.0),
                 victim_task="humanoid",
+                default_victim="trained:sparse-humanoid-sac",
             ),
             Task(
                 "sparse-humanoid-standup",
