@@ -39,3 +39,11 @@ def zoo_file(zoo: Path):
 def _isolated_cache(tmp_path_factory, monkeypatch):
     # never touch the user's real download cache
     monkeypatch.setenv("IMAP_RL_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture
+def registry(tmp_path, monkeypatch):
+    """An empty victim registry (``$IMAP_RL_VICTIMS``) for ``train-victim`` and ``pack-victim``."""
+    root = tmp_path / "victims"
+    monkeypatch.setenv("IMAP_RL_VICTIMS", str(root))
+    return root

@@ -7,29 +7,10 @@ import zipfile
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from cli_helpers import one_error_line, run
 
-from imap_rl.cli import app
 from imap_rl.tasks import get_task
 from imap_rl.victims import load_victim
-
-
-@pytest.fixture
-def registry(tmp_path, monkeypatch):
-    root = tmp_path / "victims"
-    monkeypatch.setenv("IMAP_RL_VICTIMS", str(root))
-    return root
-
-
-def run(*args):
-    return CliRunner().invoke(app, list(args))
-
-
-def _one_error_line(result):
-    assert result.exit_code == 2, result.output
-    lines = [ln for ln in result.output.splitlines() if ln.strip()]
-    assert lines[0].startswith("error:") and "Traceback" not in result.output, result.output
-    return lines[0]
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
@@ -66,7 +47,7 @@ def test_a_packed_victim_acts_as_the_full_one_and_is_smaller(registry, tmp_path,
     assert run("pack-victim", "v", "--out", str(tmp_path / "again")).exit_code == 0
     assert (tmp_path / "again" / "v" / "model.zip").read_bytes() == (packed / "model.zip").read_bytes()
     # --init needs the critics and optimiser states a packed victim lacks
-    line = _one_error_line(run("train-victim", "--algo", algo, *net, "--init", f"trained:{packed}", "--name", "w"))
+    line = one_error_line(run("train-victim", "--algo", algo, *net, "--init", f"trained:{packed}", "--name", "w"))
     assert "is a packed victim" in line and not (registry / "w").exists()
 
 
@@ -85,13 +66,13 @@ def test_pack_victim_refusals_write_nothing(registry, tmp_path):
         (["v", "--out", str(a_file)], "is a file, not a folder"),
     ]
     for args, message in cases:
-        assert message in _one_error_line(run("pack-victim", *args)), args
+        assert message in one_error_line(run("pack-victim", *args)), args
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == sorted(before)
     assert "Missing option '--out'" in run("pack-victim", "v").output
     # a changed file is refused before anything is packed
     with open(registry / "v" / "model.zip", "ab") as f:
         f.write(b"\0")
-    assert "does not match the sha256 on its card" in _one_error_line(
+    assert "does not match the sha256 on its card" in one_error_line(
         run("pack-victim", "v", "--out", str(tmp_path / "o"))
     )
     assert not (tmp_path / "o").exists()

@@ -11,29 +11,10 @@ import time
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from cli_helpers import one_error_line, run
 
-from imap_rl.cli import app
 from imap_rl.tasks import get_task
 from imap_rl.victims import load_victim
-
-
-@pytest.fixture
-def registry(tmp_path, monkeypatch):
-    root = tmp_path / "victims"
-    monkeypatch.setenv("IMAP_RL_VICTIMS", str(root))
-    return root
-
-
-def run(*args):
-    return CliRunner().invoke(app, list(args))
-
-
-def _one_error_line(result):
-    assert result.exit_code == 2, result.output
-    lines = [ln for ln in result.output.splitlines() if ln.strip()]
-    assert lines[0].startswith("error:") and "Traceback" not in result.output, result.output
-    return lines[0]
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
@@ -111,24 +92,24 @@ def test_train_victim_refusals_write_nothing(registry):
         (["--torch-threads", "0"], "--torch-threads must be"),
     ]
     for args, message in cases:
-        assert message in _one_error_line(run("train-victim", *args))
+        assert message in one_error_line(run("train-victim", *args))
     assert not registry.exists()
 
 
 def test_a_victim_of_another_task_or_with_changed_files_is_refused(registry):
     assert run("train-victim", "--steps", "200", "--eval-episodes", "2", "--name", "h").exit_code == 0
-    line = _one_error_line(run("evaluate", "--task", "walker2d", "--victim", "trained:h", "--episodes", "2"))
+    line = one_error_line(run("evaluate", "--task", "walker2d", "--victim", "trained:h", "--episodes", "2"))
     assert "trained for hopper, not for walker2d" in line
-    assert "exists" in _one_error_line(run("train-victim", "--steps", "200", "--name", "h"))
+    assert "exists" in one_error_line(run("train-victim", "--steps", "200", "--name", "h"))
     from imap_rl.io import exclusive_lock
 
     with exclusive_lock(registry / ".h2.lock", "a test"):  # another process training the same name
-        line = _one_error_line(run("train-victim", "--steps", "200", "--name", "h2"))
+        line = one_error_line(run("train-victim", "--steps", "200", "--name", "h2"))
     assert f"is in use by pid {os.getpid()}" in line and not (registry / ".h2.partial").exists()
-    assert "no trained victim named 'g'" in _one_error_line(run("evaluate", "--victim", "trained:g"))
+    assert "no trained victim named 'g'" in one_error_line(run("evaluate", "--victim", "trained:g"))
     with open(registry / "h" / "model.zip", "ab") as f:
         f.write(b"\0")
-    line = _one_error_line(run("evaluate", "--victim", "trained:h", "--episodes", "2"))
+    line = one_error_line(run("evaluate", "--victim", "trained:h", "--episodes", "2"))
     assert "does not match the sha256 on its card" in line
 
 
@@ -146,14 +127,14 @@ def test_a_killed_training_resumes_from_its_checkpoint(registry):
     p.wait()
     done = json.loads(progress.read_text())["steps"]
     assert 2048 <= done < 6144 and not (registry / "k").exists()
-    assert "with other settings" in _one_error_line(run(*args[:-2], "--name", "k", "--seed", "3"))
+    assert "with other settings" in one_error_line(run(*args[:-2], "--name", "k", "--seed", "3"))
     model = registry / ".k.partial" / json.loads(progress.read_text())["files"]["model"]
     data = model.read_bytes()
     model.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
-    assert "does not match" in _one_error_line(run(*args))
+    assert "does not match" in one_error_line(run(*args))
     model.write_bytes(data)
     short = [a if a != "6144" else str(done - 1) for a in args]
-    assert f"--steps {done - 1} is below the {done} steps of the checkpoint" in _one_error_line(run(*short))
+    assert f"--steps {done - 1} is below the {done} steps of the checkpoint" in one_error_line(run(*short))
     # how it runs may change on resume, and how long; what it trains may not
     longer = [a if a != "6144" else "8192" for a in args]
     result = run(*longer, "--torch-threads", "2")
@@ -215,7 +196,7 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
     ]
     for args, message in cases:
         defaults = ["--algo", "sac", "--net", "32,16", "--steps", "200", "--name", "c"]
-        assert message in _one_error_line(run("train-victim", *defaults, *args)), args
+        assert message in one_error_line(run("train-victim", *defaults, *args)), args
     assert sorted(p.name for p in registry.iterdir() if not p.name.endswith(".lock")) == ["a", "b"]
 
     # a victim whose card vouches for files that would run code when unpickled: refused, nothing run or written
@@ -242,7 +223,7 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
         card = json.loads((evil / "card.json").read_text())
         card["sha256"] = {f: sha256(evil / f) for f in card["sha256"]}
         (evil / "card.json").write_text(json.dumps(card))
-        line = _one_error_line(run("train-victim", "--algo", "sac", "--net", "32,16", "--init", "trained:evil"))
+        line = one_error_line(run("train-victim", "--algo", "sac", "--net", "32,16", "--init", "trained:evil"))
         named = evil / ("model.zip" if member == "policy.pth" else member)
         assert line.startswith(f"error: {named}") and "refused" in line, line
         assert not (registry / "pwned").exists() and not list(registry.glob(".*.partial"))
