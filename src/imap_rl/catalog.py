@@ -42,11 +42,12 @@ def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
         return spec + ("" if locate(entry, zoo_dir) else " (not here)")
 
     out = []
+    serves = registered()  # every card read once, not once a task
     for t in TASKS.values():
         names = [f"zoo:{a}" for a in victim_aliases() if a.endswith(f"/{t.victims_of}")]
-        trained = [f"trained:{n}" for n, served in registered().items() if served == t.victims_of]
+        trained = [f"trained:{n}" for n, served in serves.items() if served == t.victims_of]
         if str(getattr(t, "env_id", "")).startswith("AntMaze"):  # an ant-waypoints ant, steered by the planner
-            trained += [f"waypoints:trained:{n}" for n, served in registered().items() if served == "ant-waypoints"]
+            trained += [f"waypoints:trained:{n}" for n, served in serves.items() if served == "ant-waypoints"]
         specs = [*(["builtin:hopper"] if t.victims_of == "hopper" else []), *names, *trained]
         out.append(
             TaskInfo(
