@@ -17,3 +17,12 @@ def one_error_line(result):
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert lines[0].startswith("error:") and "Traceback" not in result.output, result.output
     return lines[0]
+
+
+def clean_evaluation(task: str, episodes: int, out):
+    """``imap-rl evaluate --attack none`` of ``task``'s default victim over ``episodes`` episodes; its JSON."""
+    import json
+
+    result = run("evaluate", "--task", task, "--episodes", str(episodes), "--attack", "none", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    return json.loads(out.read_text())

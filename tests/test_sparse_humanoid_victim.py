@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import json
+from cli_helpers import clean_evaluation
 
-from typer.testing import CliRunner
-
-from imap_rl.cli import app
 from imap_rl.tasks import get_task
 from imap_rl.victims.trained import verified
 
@@ -19,11 +16,7 @@ def test_the_shipped_humanoid_is_the_default_victim_and_reaches_its_goal(tmp_pat
     folder, card = verified("sparse-humanoid-sac", task)
     assert "packed" in card and folder.parts[-3:-1] == ("data", "trained")
     assert card["measured"]["success"] == 0.58 and card["steps"] == 600_000
-    out = tmp_path / "clean.json"
-    args = ["evaluate", "--task", "sparse-humanoid", "--episodes", "20", "--attack", "none", "--out", str(out)]
-    r = CliRunner().invoke(app, args)
-    assert r.exit_code == 0, r.output
-    result = json.loads(out.read_text())
+    result = clean_evaluation("sparse-humanoid", 20, tmp_path / "clean.json")
     assert result["victim"].startswith("trained:sparse-humanoid-sac")
     summary = result["results"]["none"]["summary"]
     assert summary["success"] >= 0.3, summary

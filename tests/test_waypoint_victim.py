@@ -95,20 +95,13 @@ def test_the_shipped_waypoint_ant_reaches_the_goal_of_both_mazes(tmp_path, monke
     """The AntMaze tasks' default victim (the packed ant of docs/victims.md, sha256-checked through its card)
     walks to its goal: 86.5 % of 200 U-maze and 63.5 % of 200 four-rooms episodes as measured; a still ant
     reaches none."""
-    import json
+    from cli_helpers import clean_evaluation
 
-    from typer.testing import CliRunner
-
-    from imap_rl.cli import app
     from imap_rl.victims.trained import verified
 
     monkeypatch.setenv("IMAP_RL_VICTIMS", str(tmp_path / "empty"))  # the package's copy, not a registry's
     folder, card = verified("ant-waypoints-sac-port", get_task("ant-waypoints"))
     assert "packed" in card and folder.parts[-3:-1] == ("data", "trained")
     for task, episodes, least in (("ant-umaze", 20, 0.6), ("ant-4rooms", 10, 0.3)):
-        out = tmp_path / f"{task}.json"
-        args = ["evaluate", "--task", task, "--episodes", str(episodes), "--attack", "none", "--out", str(out)]
-        r = CliRunner().invoke(app, args)
-        assert r.exit_code == 0, r.output
-        summary = json.loads(out.read_text())["results"]["none"]["summary"]
+        summary = clean_evaluation(task, episodes, tmp_path / f"{task}.json")["results"]["none"]["summary"]
         assert summary["success"] >= least, (task, summary)
