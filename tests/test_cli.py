@@ -75,6 +75,26 @@ def test_help_explains_options():
     assert p.returncode == 0 and "--victim" in p.stdout and "normalised observation space" in p.stdout
 
 
+def test_task_and_victim_help_name_every_task_and_scheme():
+    """The --task help of attack, evaluate and train-victim names every task `imap-rl tasks` lists (the help is
+    written by hand, so a task added to the catalogue must be added there), and evaluate's --victim every scheme."""
+    import re
+
+    from imap_rl.cliconfig import field_help
+    from imap_rl.config import AttackConfig
+    from imap_rl.evaluate import EvaluateConfig
+    from imap_rl.tasks import GAME_TASKS, TASKS
+    from imap_rl.victim_training import TrainVictimConfig
+    from imap_rl.victims import SCHEMES
+
+    for cls in (AttackConfig, EvaluateConfig, TrainVictimConfig):
+        words = set(re.findall(r"[a-z0-9-]+", field_help(cls, "task")))
+        missing = [t for t in [*TASKS, *(GAME_TASKS if cls is not TrainVictimConfig else ())] if t not in words]
+        assert not missing, f"{cls.__name__}.task help lacks {missing}"
+    victim_help = field_help(EvaluateConfig, "victim")
+    assert not [s for s in SCHEMES if f"{s}:" not in victim_help], victim_help
+
+
 def test_attack_options_are_generated_from_the_config_dataclasses():
     """One source per option: every AttackConfig / PPOConfig / BonusConfig field the command line can carry is an
     `imap-rl attack` option with the field's default and the field's docstring as help, and parsed options build

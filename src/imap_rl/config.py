@@ -26,8 +26,10 @@ class AttackConfig:
 
     task: str | Task = "hopper"
     """Task: hopper, walker2d, halfcheetah, ant; sparse: sparse-hopper, sparse-walker2d, sparse-halfcheetah,
-    sparse-ant; games: you-shall-not-pass, kick-and-defend (imap-rl tasks lists them; library calls: also a
-    :class:`~imap_rl.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
+    sparse-ant, sparse-humanoid, sparse-humanoid-standup; goal-conditioned: point-umaze, point-medium,
+    ant-umaze, ant-4rooms, fetch-reach, ant-waypoints; games: you-shall-not-pass, kick-and-defend (imap-rl tasks
+    lists them with their sizes, ε and victims; library calls: also a :class:`~imap_rl.tasks.Task`, e.g.
+    ``Task.from_env`` over a Gymnasium env factory)."""
     victim: str | Victim | None = None
     """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper); library
     calls: also a :class:`~imap_rl.victims.Victim` object."""
