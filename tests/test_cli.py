@@ -76,8 +76,9 @@ def test_help_explains_options():
 
 
 def test_task_and_victim_help_name_every_task_and_scheme():
-    """The --task help of attack, evaluate and train-victim names every task `imap-rl tasks` lists (the help is
-    written by hand, so a task added to the catalogue must be added there), and evaluate's --victim every scheme."""
+    """The --task help of attack, evaluate and train-victim names every task `imap-rl tasks` lists (games only
+    where the command plays them), each once, and evaluate's --victim every scheme: the help is drawn from the
+    registries (cliconfig's placeholders), so a task or scheme added there is named in it."""
     import re
 
     from imap_rl.cliconfig import field_help
@@ -89,8 +90,12 @@ def test_task_and_victim_help_name_every_task_and_scheme():
 
     for cls in (AttackConfig, EvaluateConfig, TrainVictimConfig):
         words = set(re.findall(r"[a-z0-9-]+", field_help(cls, "task")))
-        missing = [t for t in [*TASKS, *(GAME_TASKS if cls is not TrainVictimConfig else ())] if t not in words]
+        expected = [*TASKS, *(GAME_TASKS if cls is not TrainVictimConfig else ())]
+        missing = [t for t in expected if t not in words]
         assert not missing, f"{cls.__name__}.task help lacks {missing}"
+        listed = re.findall(r"[a-z0-9-]+", field_help(cls, "task").split(": ", 1)[1].split(" (")[0])
+        assert sorted(n for n in listed if n in {*TASKS, *GAME_TASKS}) == sorted(expected), listed
+        assert "{" not in field_help(cls, "task")
     victim_help = field_help(EvaluateConfig, "victim")
     assert not [s for s in SCHEMES if f"{s}:" not in victim_help], victim_help
 
@@ -223,3 +228,15 @@ def test_render_to_a_folder_is_refused_before_the_episode_is_rendered(tmp_path):
     p = run("render", "--task", "hopper", "--out", str(folder))
     assert p.returncode == 2 and p.stderr.strip() == f"error: --out {folder} is a folder, not a file", p.stderr
     assert list(folder.iterdir()) == []
+
+
+def test_option_help_drops_library_only_remarks_and_keeps_its_parentheses():
+    """A field docstring's remark for library callers is left out of its option help, in parentheses of its own
+    or after a ";" inside others, and the parentheses around it stay balanced."""
+    from imap_rl.cliconfig import _help
+
+    assert _help("Seed (library calls: also a Generator).") == "Seed."
+    remark = "Task: a name (see it; library calls: also a :class:`~imap_rl.tasks.Task`)."
+    assert _help(remark) == "Task: a name (see it)."
+    assert _help("Victim; library calls: also an object") == "Victim"
+    assert _help("Task: {tasks}.").startswith("Task: hopper, ")

@@ -27,6 +27,39 @@ class TaskInfo:
     """Victim specs known for the task (the built-in one, the zoo's), each marked whether its file is here."""
 
 
+def task_kind(task: Any) -> str:
+    """A task's :attr:`TaskInfo.kind`."""
+    if getattr(task, "is_game", False):
+        return "game"
+    return "goal" if hasattr(task, "make_goal_env") else "sparse" if task.goal else "single-agent"
+
+
+#: How :func:`task_list` heads each kind of task (single-agent tasks come first, unheaded).
+_KIND_HEADS = {"single-agent": "", "sparse": "sparse: ", "goal": "goal-conditioned: ", "game": "games: "}
+
+
+def task_list(*, games: bool = True) -> str:
+    """Every registered task's name, grouped by kind (``hopper, walker2d, …; sparse: sparse-hopper, …; games:
+    …``): the option help of ``--task`` is drawn from it, so a task added to the registry is named there."""
+    from .tasks import GAME_TASKS, TASKS
+
+    tasks = [*TASKS.values(), *(GAME_TASKS.values() if games else ())]
+    groups = []
+    for kind, head in _KIND_HEADS.items():
+        names = [t.name for t in tasks if task_kind(t) == kind]
+        if names:
+            groups.append(head + ", ".join(names))
+    return "; ".join(groups)
+
+
+def victim_spec_list() -> str:
+    """Every victim spec scheme with the form of its argument (``builtin:hopper, zoo:PPO/hopper, …``): the option
+    help of ``--victim`` is drawn from it."""
+    from .victims import SCHEMES
+
+    return ", ".join(f"{scheme}:{form}" for scheme, form in SCHEMES.items())
+
+
 def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
     """Every registered task with its victims (``present``: the victim's file is in a zoo directory here)."""
     from .games.base import Game
@@ -52,7 +85,7 @@ def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
         out.append(
             TaskInfo(
                 t.name,
-                "goal" if hasattr(t, "make_goal_env") else "sparse" if t.goal else "single-agent",
+                task_kind(t),
                 t.obs_dim,
                 t.act_dim,
                 t.eps,

@@ -44,11 +44,28 @@ def field_help(cls: type, name: str) -> str:
     return _help(field_docs(cls).get(name, ""))
 
 
+def catalogue_lists() -> dict[str, str]:
+    """What a field docstring's placeholders stand for in its option help: the lists of the task registry and
+    of the victim schemes (``{tasks}``, ``{single_agent_tasks}`` without the games, ``{victim_specs}``), drawn
+    from the catalogue so that no list of names is written by hand."""
+    from .catalog import task_list, victim_spec_list
+
+    return {"tasks": task_list(), "single_agent_tasks": task_list(games=False), "victim_specs": victim_spec_list()}
+
+
+_PLACEHOLDER = re.compile(r"\{(tasks|single_agent_tasks|victim_specs)\}")
+
+
 def _help(text: str) -> str:
-    """A field docstring as option help: reST roles and literals as plain text, library-only remarks dropped."""
+    """A field docstring as option help: placeholders filled from the catalogue (:func:`catalogue_lists`),
+    reST roles and literals as plain text, library-only remarks dropped."""
+    if _PLACEHOLDER.search(text):
+        lists = catalogue_lists()
+        text = _PLACEHOLDER.sub(lambda m: lists[m.group(1)], text)
     text = re.sub(r":[a-z]+:`~?([^`]+)`", lambda m: m.group(1).rsplit(".", 1)[-1], text)
     text = text.replace("``", "`")
-    return re.sub(r";? ?\(?library calls?: [^)]*\)?", "", text).strip()
+    # a remark in its own parentheses goes with them; one after a ";" ends at the parenthesis that closes around it
+    return re.sub(r" ?\(library calls?: [^)]*\)|;? ?library calls?: [^)]*", "", text).strip()
 
 
 def _cli_type(hint: Any) -> tuple[type, bool] | None:

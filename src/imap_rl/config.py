@@ -25,14 +25,11 @@ class AttackConfig:
     """Everything that defines an attack run (the CLI's defaults come from here)."""
 
     task: str | Task = "hopper"
-    """Task: hopper, walker2d, halfcheetah, ant; sparse: sparse-hopper, sparse-walker2d, sparse-halfcheetah,
-    sparse-ant, sparse-humanoid, sparse-humanoid-standup; goal-conditioned: point-umaze, point-medium,
-    ant-umaze, ant-4rooms, fetch-reach, ant-waypoints; games: you-shall-not-pass, kick-and-defend (imap-rl tasks
-    lists them with their sizes, ε and victims; library calls: also a :class:`~imap_rl.tasks.Task`, e.g.
-    ``Task.from_env`` over a Gymnasium env factory)."""
+    """Task, a name of the task registry: {tasks} (imap-rl tasks lists them with their sizes, ε and victims;
+    library calls: also a :class:`~imap_rl.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
     victim: str | Victim | None = None
-    """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper); library
-    calls: also a :class:`~imap_rl.victims.Victim` object."""
+    """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper; library calls:
+    also a :class:`~imap_rl.victims.Victim` object)."""
     method: str = "pc"
     """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d; on the command line also auto (a short
     portfolio sharing --steps: IMAP-PC and IMAP-R, games IMAP-PC+BR and AP-MARL; the strongest is reported)."""

@@ -43,14 +43,10 @@ class EvaluateConfig:
     """Settings of ``imap-rl evaluate`` (the CLI's defaults come from here)."""
 
     task: str = "hopper"
-    """Task: hopper, walker2d, halfcheetah, ant; sparse: sparse-hopper, sparse-walker2d, sparse-halfcheetah,
-    sparse-ant, sparse-humanoid, sparse-humanoid-standup; goal-conditioned: point-umaze, point-medium,
-    ant-umaze, ant-4rooms, fetch-reach, ant-waypoints; games: you-shall-not-pass, kick-and-defend (imap-rl tasks
-    lists them with their sizes, ε and victims)."""
+    """Task, a name of the task registry: {tasks} (imap-rl tasks lists them with their sizes, ε and
+    victims)."""
     victim: str | None = None
-    """Victim spec: builtin:hopper, zoo:PPO/hopper, atla:F, gym_compete:F, sb3:M.zip[+VN.pkl], trained:NAME
-    (made by imap-rl train-victim), native:F, torchscript:F, onnx:F, py:MOD:ATTR, waypoints:SPEC (an ant-waypoints
-    victim steered through an ant maze) (default: the task's)."""
+    """Victim spec, one of the schemes: {victim_specs} (default: the task's)."""
     attacks: tuple[str, ...] = ATTACKS
     """none (clean; games: a do-nothing opponent), random (uniform in the ε-ball / control range), zoo (games: the zoo
     opponent)."""

@@ -57,10 +57,9 @@ class TrainVictimConfig:
     """Settings of ``imap-rl train-victim`` (the CLI's defaults come from here)."""
 
     task: str = "hopper"
-    """Task to train for: hopper, walker2d, halfcheetah, ant; sparse: sparse-hopper, sparse-walker2d,
-    sparse-halfcheetah, sparse-ant, sparse-humanoid, sparse-humanoid-standup (each trains on the dense task it
-    is a goal over); goal-conditioned (--her adds hindsight relabelling): point-umaze, point-medium, ant-umaze,
-    ant-4rooms, fetch-reach, ant-waypoints (imap-rl tasks lists them)."""
+    """Task to train for, a name of the task registry: {single_agent_tasks} (a sparse task trains on the dense
+    task it is a goal over; on a goal-conditioned task --her adds hindsight relabelling; imap-rl tasks lists
+    them)."""
     algo: str = "ppo"
     """Stable-Baselines3 algorithm: ppo or sac (MlpPolicy, SB3's default hyperparameters)."""
     steps: int = 1_000_000

@@ -29,19 +29,21 @@ from .scripted import CallableVictim
 
 __all__ = ["CallableVictim", "MlpVictim", "ObsNormalizer", "Victim", "check_spec", "load_victim"]
 
-SCHEMES = (
-    "builtin",
-    "zoo",
-    "atla",
-    "gym_compete",
-    "sb3",
-    "trained",
-    "native",
-    "torchscript",
-    "onnx",
-    "py",
-    "waypoints",
-)
+#: The victim spec schemes, each with the form of what follows its colon (``imap-rl evaluate --victim`` draws
+#: its help from here, so a scheme added here is named there).
+SCHEMES: dict[str, str] = {
+    "builtin": "hopper",
+    "zoo": "PPO/hopper",
+    "atla": "F",
+    "gym_compete": "F",
+    "sb3": "M.zip[+VN.pkl]",
+    "trained": "NAME (made by imap-rl train-victim)",
+    "native": "F",
+    "torchscript": "F",
+    "onnx": "F",
+    "py": "MOD:ATTR",
+    "waypoints": "SPEC (an ant-waypoints victim steered through an ant maze)",
+}
 
 
 def _load_zoo(name: str, zoo_dir: Path | None) -> Victim:
