@@ -4,7 +4,10 @@ for it (the zoo's, the built-in one, those trained with ``imap-rl train-victim``
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .tasks.registry import GameTask, Task
 
 
 @dataclass(frozen=True)
@@ -27,9 +30,11 @@ class TaskInfo:
     """Victim specs known for the task (the built-in one, the zoo's), each marked whether its file is here."""
 
 
-def task_kind(task: Any) -> str:
+def task_kind(task: Task | GameTask) -> str:
     """A task's :attr:`TaskInfo.kind`."""
-    if getattr(task, "is_game", False):
+    from .tasks.registry import GameTask
+
+    if isinstance(task, GameTask):
         return "game"
     return "goal" if hasattr(task, "make_goal_env") else "sparse" if task.goal else "single-agent"
 
@@ -98,7 +103,7 @@ def task_infos(zoo_dir: Any = None) -> list[TaskInfo]:
         out.append(
             TaskInfo(
                 g.name,
-                "game",
+                task_kind(g),
                 g.obs_dim,
                 g.act_dim,
                 None,
