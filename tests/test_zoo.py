@@ -71,8 +71,10 @@ def test_tampered_file_is_refused_before_deserialisation(zoo, tmp_path, monkeypa
 
 
 def test_missing_zoo_file_names_the_fix(tmp_path, monkeypatch):
+    # no zoo anywhere: neither $IMAP_RL_ZOO nor ../shared/zoo beside the checkout holds the file
     monkeypatch.setenv("IMAP_RL_ZOO", str(tmp_path))
-    entry = find_entry("mujoco_robust/RADIAL/hopper.model")  # not in ../shared/zoo
+    monkeypatch.setattr("imap_rl.zoo.manifest._beside_checkout", lambda: tmp_path / "no-shared-zoo")
+    entry = find_entry("mujoco_robust/RADIAL/hopper.model")
     with pytest.raises(ImapError, match="not found.*imap-rl zoo fetch"):
         read_verified(entry, tmp_path)
 
