@@ -140,7 +140,9 @@ def evaluate(
         None,
         help="Re-evaluate a trained adversary: an attack RUN_DIR (or an adversary .pt file inside one); task, "
         "victim, ε and threat come from the run, --episodes and --envs default to the run's (its final evaluation "
-        "replayed exactly); --attack may name adversary.",
+        "replayed exactly); --attack may name adversary. Or: "
+        + field_help(EvaluateConfig, "adversary")
+        + " Its --task and --victim default to the ones it was released against; it runs beside none and random.",
     ),
     **options: Any,
 ) -> None:
@@ -153,6 +155,8 @@ def evaluate(
         import os
 
         os.environ["IMAP_RL_ZOO"] = str(zoo_dir)
+    if adversary is not None and str(adversary).startswith("released:"):
+        return _evaluate_released(ctx, str(adversary), attack, stochastic, out, options)
     if adversary is not None:
         _refuse_given(
             ctx,
@@ -184,8 +188,43 @@ def evaluate(
 
 # the evaluation settings are EvaluateConfig's fields (attacks and deterministic: --attack, --stochastic above)
 app.command("evaluate")(
-    user_errors(with_options(evaluate, dataclass_options(EvaluateConfig, skip=frozenset({"attacks", "deterministic"}))))
+    user_errors(
+        with_options(
+            evaluate, dataclass_options(EvaluateConfig, skip=frozenset({"attacks", "deterministic", "adversary"}))
+        )
+    )
 )
+
+
+def _evaluate_released(
+    ctx: typer.Context, spec: str, attack: list[str] | None, stochastic: bool, out: Path | None, options: Any
+) -> None:
+    """A released ATLA attacker as the attack named adversary, beside the task's baselines."""
+    from .evaluate import ATTACKS
+    from .evaluate import evaluate as run
+    from .victims.released import released_target
+
+    target = released_target(spec)
+    if target is not None:
+        task, victim = target
+        if not _given(ctx, "task"):
+            options["task"] = task
+        if not _given(ctx, "victim"):
+            options["victim"] = victim
+    attacks = tuple(attack) if attack else (*ATTACKS, "adversary")
+    cfg = build_config(
+        EvaluateConfig, {**options, "attacks": attacks, "deterministic": not stochastic, "adversary": spec}
+    )
+    cfg.validate()
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path = out or Path("runs") / "eval" / f"{stamp}-{slug(cfg.task)}-{slug(cfg.victim or 'default')}-released.json"
+    check_writable(path, "--out")
+    with _progress() as bar:
+        result = run(cfg, _episode_bars(bar, f"{cfg.task} · {cfg.victim or 'default victim'}"))
+    clean = result["results"].get("none", {}).get("summary", {}).get("mean")
+    title = f"{cfg.task} · {result['victim']} · ε={result['config']['eps']} ({cfg.norm}) · adversary: {spec}"
+    console.print(_results_table(title, result["results"], clean))
+    _write(path, result)
 
 
 def _write(path: Path, result: dict[str, Any]) -> None:
@@ -709,9 +748,9 @@ def pack_victim(
 def zoo_list(zoo_dir: Path | None = typer.Option(None, help="Zoo directory to look in first.")) -> None:
     """Every file of the zoo manifest, its victim name, size and whether it is present locally."""
     from .zoo import entries
-    from .zoo.manifest import locate, victim_aliases
+    from .zoo.manifest import attacker_aliases, locate, victim_aliases
 
-    names = {v: k for k, v in victim_aliases().items()}
+    names = {v: k for k, v in victim_aliases().items()} | {v: f"released:{k}" for k, v in attacker_aliases().items()}
     table = Table(title="imap-rl victim zoo")
     for col in ("victim", "path", "bytes", "local", "upstream"):
         table.add_column(col)

@@ -64,6 +64,9 @@ class EvaluateConfig:
     """Victim acts with its mean action (the evaluation protocol); False samples."""
     sim_threads: int = 2
     """Threads running MuJoCo (the same episodes with any number)."""
+    adversary: str | None = None
+    """A released learned attacker as the attack named adversary: released:PPO/ant (the ATLA release's attacker
+    of zoo:PPO/ant, sha256-verified) or released:FILE (an ATLA attack-*.model)."""
 
     def validate(self) -> None:
         check_range("--episodes", self.episodes, 1, integer=True)
@@ -83,6 +86,22 @@ class EvaluateConfig:
                 f"{'--eps' if self.eps is not None else '--norm'} does not apply to {self.task}: in a "
                 "game the attacks are opponents (none: do-nothing, random, zoo)"
             )
+        if self.adversary is not None:
+            from .victims.released import is_released_spec
+
+            if game:
+                raise ImapError(
+                    f"a released attacker perturbs observations; {self.task} is a game (its attacks are opponents)"
+                )
+            if not is_released_spec(self.adversary):
+                raise ImapError(
+                    "adversary must be a released attacker spec (released:PPO/ant or released:FILE), "
+                    f"got {self.adversary!r}"
+                )
+            check_attacks(self.attacks, (*ATTACKS, "adversary"), self.task)
+            if "adversary" not in self.attacks:
+                raise ImapError("a released adversary is given but the attacks do not name adversary")
+            return
         check_attacks(self.attacks, GAME_ATTACKS if game else ATTACKS, self.task)
 
 
@@ -285,6 +304,12 @@ def evaluate(cfg: EvaluateConfig, progress: EpisodeProgress | None = None) -> di
     """Evaluate ``cfg.victim`` on ``cfg.task`` under each of ``cfg.attacks``; returns a JSON-ready dict."""
     cfg.validate()
     task = resolve_task(cfg.task)
+    released = None
+    if cfg.adversary is not None:  # read and checked against the task before any environment is made
+        from .victims.released import load_released
+
+        released = load_released(cfg.adversary)
+        released.check_fits(cfg.task, task.obs_dim, task.obs_dim)
     threat = make_threat(
         cfg.task,
         cfg.victim,
@@ -295,9 +320,13 @@ def evaluate(cfg: EvaluateConfig, progress: EpisodeProgress | None = None) -> di
         seed=cfg.seed,
         sim_threads=cfg.sim_threads,
     )
-    attacks = baseline_attacks(cfg.task, cfg.attacks, cfg.norm, threat.act_dim)
+    attacks = baseline_attacks(cfg.task, tuple(a for a in cfg.attacks if a != "adversary"), cfg.norm, threat.act_dim)
+    if released is not None:
+        attacks["adversary"] = released.attach(threat.victim)
+    attacks = {a: attacks[a] for a in cfg.attacks}  # in the order asked
     victim = threat.victim.description
     eps = getattr(threat, "eps", None)
+    extra = {} if released is None else {"adversary": released.meta | {"description": released.description}}
     return {
         "format": "imap-rl/evaluation",
         "version": 1,
@@ -308,6 +337,7 @@ def evaluate(cfg: EvaluateConfig, progress: EpisodeProgress | None = None) -> di
             "victim": cfg.victim or task.default_victim,
         },
         "victim": victim,
+        **extra,
         "results": _run_all(threat, attacks, cfg.episodes, cfg.seed, progress),
         "versions": versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

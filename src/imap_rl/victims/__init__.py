@@ -24,6 +24,7 @@ from pathlib import Path
 
 from ..errors import ImapError
 from ..tasks import GameTask, Task
+from ..zoo.manifest import ZooEntry
 from .base import MlpVictim, ObsNormalizer, Victim
 from .scripted import CallableVictim
 
@@ -46,12 +47,25 @@ SCHEMES: dict[str, str] = {
 }
 
 
+def _zoo_victim_entry(name: str) -> ZooEntry:
+    """The manifest entry of zoo victim ``name`` (an ImapError for an unknown name or a released attacker)."""
+    from ..zoo import find_entry, resolve_alias
+
+    entry = find_entry(resolve_alias(name))
+    if entry.path.startswith("mujoco_robust/attackers/"):
+        raise ImapError(
+            f"{entry.path} is a released attacker, not a victim: evaluate it with "
+            f"--adversary released:{entry.path} against the victim it attacks"
+        )
+    return entry
+
+
 def _load_zoo(name: str, zoo_dir: Path | None) -> Victim:
-    from ..zoo import find_entry, read_verified, resolve_alias
+    from ..zoo import read_verified
     from .atla import load_checkpoint, victim_from_checkpoint
     from .gym_compete import unpickle_parameters, victim_from_parameters
 
-    entry = find_entry(resolve_alias(name))
+    entry = _zoo_victim_entry(name)
     data, path = read_verified(entry, zoo_dir)  # sha256 checked before deserialisation
     desc = f"zoo:{entry.path} (sha256 {entry.sha256[:12]})"
     if entry.path.startswith("multicomp/"):
@@ -95,9 +109,7 @@ def check_spec(spec: str) -> None:
     the manifest, a built-in victim that exists; ``waypoints:`` checks the spec it wraps."""
     scheme, rest = _scheme(spec)
     if scheme == "zoo":
-        from ..zoo import find_entry, resolve_alias
-
-        find_entry(resolve_alias(rest))
+        _zoo_victim_entry(rest)
     elif scheme == "builtin" and rest:  # without a name the task's own is meant
         _builtin_file(rest)
     elif scheme == "waypoints":

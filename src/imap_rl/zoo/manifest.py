@@ -80,18 +80,38 @@ def victim_aliases() -> dict[str, str]:
     return out
 
 
-def resolve_alias(name: str) -> str:
-    """Manifest path for ``PPO/hopper`` (case-insensitive, common spellings) or a manifest path."""
-    if name in {e.path for e in entries()}:
-        return name
+def attacker_aliases() -> dict[str, str]:
+    """``METHOD/task`` -> manifest path of the released learned attacker (``attack-*.model`` of the ATLA release)
+    trained against that zoo victim, for every one in the manifest."""
+    known = {e.path for e in entries()}
+    out = {}
+    for method, (folder, pattern, special) in _ROBUST.items():
+        for task in ("hopper", "walker2d", "halfcheetah", "ant"):
+            t = special.get(task, _FILE_TASK.get(task, task))
+            path = f"mujoco_robust/attackers/{folder}/{pattern.replace('model-', 'attack-', 1).format(t=t)}"
+            if path in known:
+                out[f"{method}/{task}"] = path
+    return out
+
+
+def canonical_alias(name: str) -> str:
+    """``sappo/walker`` -> ``SA-PPO/walker2d``: the method and task spellings of the zoo's names."""
     method, _, task = name.partition("/")
     method = _METHOD_SPELLINGS.get(method.upper(), method)
     method = next((m for m in _ROBUST if m.upper() == method.upper()), method)
-    task = _TASK_SPELLINGS.get(task.lower(), task.lower())
-    aliases = victim_aliases()
-    key = f"{method}/{task}"
+    return f"{method}/{_TASK_SPELLINGS.get(task.lower(), task.lower())}"
+
+
+def resolve_alias(name: str, *, attacker: bool = False) -> str:
+    """Manifest path for ``PPO/hopper`` (case-insensitive, common spellings) or a manifest path; with
+    ``attacker`` the released attacker of that victim."""
+    if name in {e.path for e in entries()}:
+        return name
+    aliases = attacker_aliases() if attacker else victim_aliases()
+    key = canonical_alias(name)
     if key not in aliases:
-        raise ImapError(f"unknown zoo victim '{name}'; known: {', '.join(sorted(aliases))}")
+        what = "released attacker" if attacker else "zoo victim"
+        raise ImapError(f"unknown {what} '{name}'; known: {', '.join(sorted(aliases))}")
     return aliases[key]
 
 
