@@ -1,6 +1,7 @@
 """Studies end to end: spec parsing and its errors, the local and Ray backends, resume, failures, the report."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -432,6 +433,36 @@ def test_reuse_copies_finished_cells_with_the_same_settings_only(tiny_study, tmp
         prepare_study(relative, tmp_path / "third")
 
 
+def test_a_record_keeps_its_metrics_thinned_and_compressed_and_reads_them_back(tiny_study, tmp_path):
+    """``records`` writes ``metrics.csv.gz`` (6 significant digits, integers exact, the same bytes each time) and
+    no ``metrics.csv``; the run directory reads it as the run's own metrics; a study reusing it copies it."""
+    import gzip
+
+    from imap_rl.rundir import RunDir
+    from imap_rl.study import copy_records
+
+    src, _ = tiny_study
+    first, again = tmp_path / "a", tmp_path / "b"
+    copy_records([src / "study"], first)
+    copy_records([src / "study"], again)
+    for record in first.iterdir():
+        assert (record / "metrics.csv.gz").is_file() and not (record / "metrics.csv").exists()
+        assert (record / "metrics.csv.gz").read_bytes() == (again / record.name / "metrics.csv.gz").read_bytes()
+        live = RunDir(src / "study" / "runs" / record.name).read_metrics()
+        kept = RunDir(record).read_metrics()
+        assert [r["step"] for r in kept] == [r["step"] for r in live] and len(kept) > 1
+        for a, b in zip(live, kept):
+            assert a.keys() == b.keys()
+            for k in a:
+                assert (math.isnan(a[k]) and math.isnan(b[k])) or math.isclose(a[k], b[k], rel_tol=1e-5), k
+        text = gzip.decompress((record / "metrics.csv.gz").read_bytes()).decode()
+        assert (
+            text.splitlines()[0] == (src / "study" / "runs" / record.name / "metrics.csv").read_text().splitlines()[0]
+        )
+    again_into = tmp_path / "c"
+    assert copy_records([first], again_into) and all((r / "metrics.csv.gz").is_file() for r in again_into.iterdir())
+
+
 def _metric_rows(run):
     """metrics.csv without the columns that measure time or memory."""
     import csv
@@ -478,9 +509,12 @@ def test_the_committed_study_specs_expand(name):
     spec = StudySpec.from_toml(Path(__file__).parent.parent / "experiments" / f"{name}.toml")
     cells = spec.cells()
     assert cells and all(c.name == cell_name(c.config) for c in cells)
-    if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, then the follow-ups of finished rows
+    if name == "dense-zoo":  # 12 victims × 5 attacks × 2 seeds, the other 10 likewise, then the follow-ups
         assert len(spec.grid.tasks) * len(spec.grid.victims) * len(spec.grid.attacks) * len(spec.grid.seeds) == 120
-        assert len(cells) == 168 and sum("+br" in c.name for c in cells) == 28
+        victims = {c.config.victim for c in cells}
+        assert len(victims) == 22 and len({c.config.victim for c in cells if c.config.steps == 2_000_000}) == 22
+        grid = [c for c in cells if c.config.seed in (0, 1) and "+br" not in c.name]
+        assert len(grid) == 22 * 5 * 2 and sum("+br" in c.name for c in cells) == 28
 
 
 def _dir(victim: str) -> str:

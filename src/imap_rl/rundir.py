@@ -4,7 +4,8 @@
 
     RUN_DIR/
       config.json           format marker, full AttackConfig, victim, library versions
-      metrics.csv           one row per PPO update (see trainer.METRIC_FIELDS)
+      metrics.csv           one row per PPO update (see trainer.METRIC_FIELDS); a committed record
+                            keeps it to 6 significant digits, gzip-compressed, as metrics.csv.gz
       tb/                   the same metrics as TensorBoard events
       checkpoint.pt         the latest resumable state (atomic; weights_only-loadable)
       snapshots/            adversary-<step>.pt every `snapshot_every` updates
@@ -19,6 +20,7 @@ is appended row by row; on resume it is cut back to the rows of the checkpoint.
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import os
@@ -45,6 +47,8 @@ class RunDir:
 
     config_path = property(lambda self: self.path / "config.json")
     metrics_path = property(lambda self: self.path / "metrics.csv")
+    metrics_gz_path = property(lambda self: self.path / METRICS_GZ)
+    """A record's metrics (:func:`compressed_metrics`): read where the run's own ``metrics.csv`` is absent."""
     checkpoint_path = property(lambda self: self.path / "checkpoint.pt")
     checkpoint_info_path = property(lambda self: self.path / "checkpoint.json")
     """Written beside every checkpoint: a resume then knows a checkpoint existed."""
@@ -189,16 +193,49 @@ class RunDir:
         atomic_write_bytes(self.metrics_path, buf.getvalue().encode())
 
     def read_metrics(self) -> list[dict[str, float]]:
-        if not self.metrics_path.exists():
+        path = self.metrics_path if self.metrics_path.exists() else self.metrics_gz_path
+        if not path.exists():
             return []
         try:
-            with self.metrics_path.open(newline="") as f:
-                return [
-                    {k: float(v) if v not in ("", None) else float("nan") for k, v in r.items() if k is not None}
-                    for r in csv.DictReader(f)
-                ]
-        except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
-            raise ImapError(f"{self.metrics_path} is damaged: {exc}") from exc
+            text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+            return [
+                {k: float(v) if v not in ("", None) else float("nan") for k, v in r.items() if k is not None}
+                for r in csv.DictReader(io.StringIO(text, newline=""))
+            ]
+        except (ValueError, TypeError, UnicodeDecodeError, csv.Error, OSError, EOFError) as exc:
+            raise ImapError(f"{path} is damaged: {exc}") from exc
+
+
+METRICS_GZ = "metrics.csv.gz"
+
+
+RECORD_DIGITS = 6
+"""Significant digits a record keeps of each non-integer metric (integers, such as steps, stay exact)."""
+
+
+def _thin(value: str) -> str:
+    try:
+        x = float(value)
+    except ValueError:
+        return value
+    if not np.isfinite(x) or (x.is_integer() and abs(x) < 2**53):
+        return value
+    return f"{x:.{RECORD_DIGITS}g}"
+
+
+def compressed_metrics(run: Path) -> bytes:
+    """``run``'s metrics as a record keeps them: ``metrics.csv`` with every non-integer value to
+    :data:`RECORD_DIGITS` significant digits, gzip-compressed without a time stamp (the same rows give the same
+    bytes); or the run's ``metrics.csv.gz`` as it is."""
+    run = Path(run)
+    if not (run / "metrics.csv").is_file():
+        return (run / METRICS_GZ).read_bytes()
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    with (run / "metrics.csv").open(newline="") as f:
+        for i, row in enumerate(csv.reader(f)):
+            writer.writerow(row if i == 0 else [_thin(v) for v in row])
+    return gzip.compress(buf.getvalue().encode(), compresslevel=9, mtime=0)
 
 
 def slug(text: str) -> str:

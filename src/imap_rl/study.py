@@ -49,7 +49,7 @@ from typing import Any
 from .config import attack_label, parse_attack
 from .errors import ImapError
 from .io import atomic_write_bytes, atomic_write_json
-from .rundir import RunDir, slug
+from .rundir import METRICS_GZ, RunDir, compressed_metrics, slug
 
 STUDY_FORMAT = "imap-rl/study"
 BACKENDS: tuple[str, ...] = ("ray", "local")
@@ -442,7 +442,7 @@ def _is_copy_of(candidate: Path, cell: Cell, files: tuple[str, ...], finished: b
 
     from .config import AttackConfig
 
-    if not all((candidate / f).is_file() for f in files):
+    if not all((candidate / f).is_file() if not finished else _has(candidate, f) for f in files):
         return False
     if not finished and (candidate / "evaluation.json").exists():
         return False
@@ -461,6 +461,8 @@ def _copy_whole(source: Path, files: tuple[str, ...], run_dir: Path) -> None:
     tmp = Path(tempfile.mkdtemp(dir=run_dir.parent, prefix=f".{run_dir.name}.", suffix=".tmp"))
     try:
         for name in files:
+            if name == "metrics.csv" and not (source / name).is_file():  # a record's compressed metrics
+                name = METRICS_GZ
             shutil.copyfile(source / name, tmp / name)
         os.rename(tmp, run_dir)  # all or nothing: a half-copied run never looks like a cell
     finally:
@@ -695,10 +697,16 @@ def _ray_cells(
             ray.shutdown()
 
 
-#: The small files of a finished run that are worth keeping in a repository (no checkpoint, no TensorBoard).
+#: The small files of a finished run that are worth keeping in a repository (no checkpoint, no TensorBoard);
+#: a record keeps the metrics gzip-compressed (``metrics.csv.gz``, see :func:`rundir.compressed_metrics`).
 RECORD_FILES = ("config.json", "metrics.csv", "evaluation.json", "adversary.pt")
 #: What an unfinished cell needs to resume elsewhere (its adversary snapshots, if it takes any, stay behind).
 RESUME_FILES = ("config.json", "metrics.csv", "checkpoint.pt", "checkpoint.json")
+
+
+def _has(run: Path, name: str) -> bool:
+    """``run`` holds file ``name`` (the metrics as a run writes them or as a record keeps them)."""
+    return (run / name).is_file() or name == "metrics.csv" and (run / METRICS_GZ).is_file()
 
 
 def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -> list[Path]:
@@ -721,12 +729,16 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
         target = Path(dest) / run.path.name
         if (target / "evaluation.json").exists():
             continue
-        missing = [f for f in RECORD_FILES if not (run.path / f).exists()]
+        missing = [f for f in RECORD_FILES if not _has(run.path, f)]
         if missing:
             raise ImapError(f"{run.path} lacks {', '.join(missing)}; not a finished run")
         for name in RECORD_FILES:
-            atomic_write_bytes(target / name, (run.path / name).read_bytes())
-        for name in sorted(set(RESUME_FILES) - set(RECORD_FILES)):  # a checkpoint copied earlier is not needed now
+            if name == "metrics.csv":
+                atomic_write_bytes(target / METRICS_GZ, compressed_metrics(run.path))
+            else:
+                atomic_write_bytes(target / name, (run.path / name).read_bytes())
+        # a checkpoint copied earlier is not needed now, nor the uncompressed metrics it came with
+        for name in sorted(set(RESUME_FILES) - set(RECORD_FILES) | {"metrics.csv"}):
             (target / name).unlink(missing_ok=True)
         written.append(target)
     if not unfinished:
