@@ -31,11 +31,11 @@ import mujoco
 import numpy as np
 from throughput import cpu_model
 
-from imap_rl.games import GAMES, make_game
-from imap_rl.games.physics import FRAME_SKIP
-from imap_rl.tasks import resolve_task
-from imap_rl.threats import make_threat
-from imap_rl.victims import load_victim
+from imap_rl.envs.games import GAMES, make_game
+from imap_rl.envs.games.physics import FRAME_SKIP
+from imap_rl.envs.tasks import resolve_task
+from imap_rl.envs.threats import make_threat
+from imap_rl.envs.victims import load_victim
 
 
 class PhysicsClock:

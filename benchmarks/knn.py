@@ -3,7 +3,7 @@
 For histories of 1e4, 1e5, 1e6 and 3e6 states (dims 11, 17, 111) it runs the PC bonus as
 training does — a full FIFO history, then updates that each add a batch of 8192 new states
 (evicting as many) and score them — with the automatic backend of
-:class:`imap_rl.bonuses.PolicyCoverage` (exact faiss search below 10^4 points, faiss IVF
+:class:`imap_rl.algo.bonuses.PolicyCoverage` (exact faiss search below 10^4 points, faiss IVF
 above; the number of probed IVF lists is calibrated at each (re)training to recall@10 ≥ 0.96
 and ρ ≥ 0.99). All the work is timed in the foreground here; in training the search runs
 in a background thread during collection (``benchmarks/throughput.py`` measures that). It
@@ -38,8 +38,8 @@ import numpy as np
 import torch
 from _states import run_history, trajectories
 
-from imap_rl.bonuses import PolicyCoverage
-from imap_rl.bonuses.knn import bonus_from_distances, knn_distances
+from imap_rl.algo.bonuses import PolicyCoverage
+from imap_rl.algo.bonuses.knn import bonus_from_distances, knn_distances
 
 BATCH = 8192
 
@@ -109,7 +109,7 @@ def main() -> None:
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args()
     if args.threads:
-        import imap_rl.bonuses.knn as knn_mod
+        import imap_rl.algo.bonuses.knn as knn_mod
 
         torch.set_num_threads(args.threads)
         knn_mod.FAISS_THREADS = args.threads

@@ -43,12 +43,12 @@ import numpy as np
 import torch
 from _states import run_history, trajectories
 
+from imap_rl.algo.bonuses import BonusConfig
+from imap_rl.algo.config import AttackConfig
+from imap_rl.algo.trainer import Trainer
 from imap_rl.blas import one_blas_thread
-from imap_rl.bonuses import BonusConfig
-from imap_rl.config import AttackConfig
-from imap_rl.tasks import get_task
-from imap_rl.threats import build_training_threat, make_threat
-from imap_rl.trainer import Trainer
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.threats import build_training_threat, make_threat
 
 SPLIT = ("t_collect", "t_bonus", "t_learn")
 CORES = os.cpu_count() or 1
@@ -130,7 +130,7 @@ class Sb3:
         from stable_baselines3 import PPO
         from stable_baselines3.common.vec_env import DummyVecEnv
 
-        from imap_rl.threats.gym_adapter import AdversaryEnv
+        from imap_rl.envs.threats.gym_adapter import AdversaryEnv
 
         def factory():
             return AdversaryEnv(lambda: make_threat(task_name, f"zoo:PPO/{task_name}", 1))

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import load_victim
 
 
 def arguments(doc: str, task: str) -> argparse.Namespace:

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from imap_rl.envs.zoo import attacker_aliases, victim_aliases
 from imap_rl.evaluate import EvaluateConfig, evaluate
-from imap_rl.zoo import attacker_aliases, victim_aliases
 
 METHODS = ("PPO", "ATLA-PPO", "SA-PPO", "ATLA-LSTM-SAPPO", "RADIAL", "WocaR-PPO")
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant")

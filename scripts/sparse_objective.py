@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from imap_rl.adversary import load_adversary
+from imap_rl.algo.adversary import load_adversary
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.threats.factory import make_threat
 from imap_rl.evaluate import EpisodeStats, baseline_attacks, run_episodes
-from imap_rl.tasks import get_task
-from imap_rl.threats.factory import make_threat
 
 
 def returns(stats: EpisodeStats, gamma: float) -> dict[str, float]:

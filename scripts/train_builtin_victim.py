@@ -3,9 +3,9 @@
 Trains Stable-Baselines3 PPO (MlpPolicy, 64x64 tanh) with its VecNormalize observation
 normaliser on Gymnasium ``Hopper-v4``, then exports the deterministic actor and the
 normaliser statistics into imap-rl's native victim format (a plain ``.npz``, no pickle)
-with :func:`imap_rl.victims.native.save_native_mlp`.
+with :func:`imap_rl.envs.victims.native.save_native_mlp`.
 
-    python scripts/train_builtin_victim.py --steps 1000000 --out src/imap_rl/victims/data/hopper_builtin.npz
+    python scripts/train_builtin_victim.py --steps 1000000 --out src/imap_rl/envs/victims/data/hopper_builtin.npz
 
 Afterwards measure it with ``imap-rl evaluate --task hopper --victim builtin:hopper
 --episodes 50`` and record the figure in ``docs/victims.md``.
@@ -23,14 +23,14 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from imap_rl.victims.native import save_native_mlp
+from imap_rl.envs.victims.native import save_native_mlp
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("src/imap_rl/victims/data/hopper_builtin.npz"))
+    parser.add_argument("--out", type=Path, default=Path("src/imap_rl/envs/victims/data/hopper_builtin.npz"))
     parser.add_argument("--sb3-out", type=Path, default=None, help="also keep the SB3 zip and VecNormalize stats here")
     args = parser.parse_args()
     torch.set_num_threads(1)

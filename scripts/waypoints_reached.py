@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from _episodes import arguments, episodes
 
-from imap_rl.tasks.waypoints import upright
+from imap_rl.envs.tasks.waypoints import upright
 
 
 def main() -> None:

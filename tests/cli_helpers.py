@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typer.testing import CliRunner
 
-from imap_rl.cli import app
+from imap_rl.cli.app import app
 
 
 def run(*args):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import load_victim
+from imap_rl.envs.victims.atla import LstmVictim, load_checkpoint, victim_from_checkpoint
 from imap_rl.errors import ImapError
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
-from imap_rl.victims.atla import LstmVictim, load_checkpoint, victim_from_checkpoint
 
 
 def test_mlp_forward_matches_torch_reference(zoo_file):
@@ -113,7 +113,7 @@ def test_checkpoint_with_foreign_global_is_refused(tmp_path):
 @pytest.mark.parametrize("direct", [True, False])
 def test_an_attacked_lstm_victim_keeps_its_memory_through_each_episode_and_starts_afresh_at_the_next(tmp_path, direct):
     """Under the observation threat the victim's LSTM sees each episode as one sequence from a zero state."""
-    from imap_rl.threats.single_agent import SingleAgentThreat
+    from imap_rl.envs.threats.single_agent import SingleAgentThreat
 
     torch.manual_seed(1)
     emb, lstm, out_layer, sd = _lstm_policy(11, 8, 8, 3)
@@ -153,7 +153,7 @@ def test_an_attacked_lstm_victim_keeps_its_memory_through_each_episode_and_start
 @pytest.mark.parametrize("direct", [True, False])
 def test_the_observation_threat_perturbs_a_zoo_victim_inside_its_own_normaliser(zoo, direct):
     """The ε-ball is around the victim's normalised input (ATLA's ZFilter), not around the raw observation."""
-    from imap_rl.threats.single_agent import SingleAgentThreat
+    from imap_rl.envs.threats.single_agent import SingleAgentThreat
 
     task = get_task("hopper")
     victim = load_victim("zoo:ATLA-PPO/hopper", task)

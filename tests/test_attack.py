@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from imap_rl.algo.bonuses import BonusConfig
+from imap_rl.algo.config import AttackConfig
+from imap_rl.algo.ppo import PPOConfig
 from imap_rl.attack import attack
-from imap_rl.bonuses import BonusConfig
-from imap_rl.config import AttackConfig
 from imap_rl.errors import ImapError
-from imap_rl.ppo import PPOConfig
 
 TIMING = {"time_s", "fps", "t_collect", "t_bonus", "t_learn", "rss_mb"}  # machine-dependent
 
@@ -352,8 +352,8 @@ def test_adversary_env_passes_gymnasium_checker_and_trains_with_sb3():
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3 import PPO
 
-    from imap_rl.threats import make_threat
-    from imap_rl.threats.gym_adapter import AdversaryEnv
+    from imap_rl.envs.threats import make_threat
+    from imap_rl.envs.threats.gym_adapter import AdversaryEnv
 
     env = AdversaryEnv(lambda: make_threat("hopper", None, 1))
     check_env(env, skip_render_check=True)
@@ -367,8 +367,8 @@ def test_adversary_env_passes_gymnasium_checker_and_trains_with_sb3():
 @pytest.mark.parametrize("scored", ["current", "next"])
 def test_pc_fed_while_collecting_gives_the_same_run(tmp_path, monkeypatch, scored):
     """The background kNN worker (states fed during collection) changes timing, not results."""
-    import imap_rl.bonuses.coverage as coverage
-    from imap_rl.bonuses import BonusConfig
+    import imap_rl.algo.bonuses.coverage as coverage
+    from imap_rl.algo.bonuses import BonusConfig
 
     monkeypatch.setattr(coverage, "STREAM_FROM", 0)  # stream from the first batch on
     attack(
@@ -413,7 +413,7 @@ def test_critics_in_their_own_process_give_the_same_run(tmp_path, method):
 
 def test_gymnasium_backend_gives_the_same_run(tmp_path):
     """--sim-backend gymnasium (each env.step) and the default direct stepping: identical dynamics, same run."""
-    from imap_rl.threats import build_threat
+    from imap_rl.envs.threats import build_threat
 
     for backend, direct in (("gymnasium", False), ("direct", True)):
         threat = build_threat(tiny(sim_backend=backend), 2)
@@ -435,7 +435,7 @@ def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
     episodes that ended in the batch and the target is min(1.2·J_{k-1}, 1); ``per-step`` feeds the
     mean reward per step (the ±1 outcomes arrive at episode ends). Replaying the logged batches
     through Schedule gives the logged λ and τ, update by update (τ_k is set from batch k itself)."""
-    from imap_rl.schedules import Schedule
+    from imap_rl.algo.schedules import Schedule
 
     cfg = AttackConfig(
         task="you-shall-not-pass",
@@ -468,9 +468,9 @@ def test_bias_reduction_in_a_game(tmp_path, zoo, objective):
 def test_coverage_scores_the_chosen_state(scored):
     """SC's bonus of the first batch is the kNN particle bonus of s_t as the policy saw it (``current``,
     the authors' rule) or of s_{t+1} (``next``); the victim's view of s_t follows its episodes."""
-    from imap_rl.bonuses import particle_bonus
-    from imap_rl.threats import build_threat
-    from imap_rl.trainer import Trainer
+    from imap_rl.algo.bonuses import particle_bonus
+    from imap_rl.algo.trainer import Trainer
+    from imap_rl.envs.threats import build_threat
 
     cfg = tiny(method="sc", envs=4, steps_per_update=2048, bonus=BonusConfig(scored_state=scored), critic_process=False)
     threat = build_threat(cfg, cfg.envs)

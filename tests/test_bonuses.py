@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.bonuses import BonusConfig, PolicyCoverage, StateCoverage, make_bonus, particle_bonus
-from imap_rl.bonuses.buffer import StateBuffer
-from imap_rl.bonuses.divergence import Divergence
-from imap_rl.bonuses.knn import knn_distances, torch_knn_distances
-from imap_rl.bonuses.risk import risk_bonus
-from imap_rl.ppo import gaussian_kl
+from imap_rl.algo.bonuses import BonusConfig, PolicyCoverage, StateCoverage, make_bonus, particle_bonus
+from imap_rl.algo.bonuses.buffer import StateBuffer
+from imap_rl.algo.bonuses.divergence import Divergence
+from imap_rl.algo.bonuses.knn import knn_distances, torch_knn_distances
+from imap_rl.algo.bonuses.risk import risk_bonus
+from imap_rl.algo.ppo import gaussian_kl
 
 
 def brute_force_bonus(queries, reference, query_rows, k):
@@ -221,7 +221,7 @@ def test_streamed_pc_state_round_trip_waits_for_the_worker():
 
 @pytest.mark.parametrize("dim, lists", [(160, "float16"), (81, "float32")])  # 81: Ant's indexed dimensions
 def test_grouped_list_scoring_equals_the_faiss_ivf_search(monkeypatch, dim, lists):
-    import imap_rl.bonuses.knn as knn
+    import imap_rl.algo.bonuses.knn as knn
 
     rng = np.random.default_rng(10)
     pc = PolicyCoverage(dim, k=5, capacity=6_000, exact_below=1_000, nprobe=8, lists=lists)

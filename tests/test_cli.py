@@ -81,12 +81,12 @@ def test_task_and_victim_help_name_every_task_and_scheme():
     registries (cliconfig's placeholders), so a task or scheme added there is named in it."""
     import re
 
-    from imap_rl.cliconfig import field_help
-    from imap_rl.config import AttackConfig
+    from imap_rl.algo.config import AttackConfig
+    from imap_rl.cli.options import field_help
+    from imap_rl.envs.tasks import GAME_TASKS, TASKS
+    from imap_rl.envs.victims import SCHEMES
+    from imap_rl.envs.victims.training import TrainVictimConfig
     from imap_rl.evaluate import EvaluateConfig
-    from imap_rl.tasks import GAME_TASKS, TASKS
-    from imap_rl.victim_training import TrainVictimConfig
-    from imap_rl.victims import SCHEMES
 
     for cls in (AttackConfig, EvaluateConfig, TrainVictimConfig):
         words = set(re.findall(r"[a-z0-9-]+", field_help(cls, "task")))
@@ -108,11 +108,11 @@ def test_attack_options_are_generated_from_the_config_dataclasses():
 
     import typer.main
 
-    from imap_rl.bonuses import BonusConfig
-    from imap_rl.cli import app
-    from imap_rl.cliconfig import build_config, field_docs
-    from imap_rl.config import AttackConfig
-    from imap_rl.ppo import PPOConfig
+    from imap_rl.algo.bonuses import BonusConfig
+    from imap_rl.algo.config import AttackConfig
+    from imap_rl.algo.ppo import PPOConfig
+    from imap_rl.cli.app import app
+    from imap_rl.cli.options import build_config, field_docs
 
     command = next(c for c in typer.main.get_command(app).commands.values() if c.name == "attack")
     params = {p.name: p for p in command.params}
@@ -141,8 +141,8 @@ def test_evaluate_options_are_generated_from_evaluate_config():
 
     import typer.main
 
-    from imap_rl.cli import app
-    from imap_rl.cliconfig import build_config, field_docs
+    from imap_rl.cli.app import app
+    from imap_rl.cli.options import build_config, field_docs
     from imap_rl.evaluate import EvaluateConfig
 
     command = next(c for c in typer.main.get_command(app).commands.values() if c.name == "evaluate")
@@ -162,7 +162,8 @@ def test_evaluate_options_are_generated_from_evaluate_config():
 def test_importing_the_library_sets_no_environment_variable():
     """``import imap_rl`` and its modules leave ``os.environ`` as it was (the CLI alone picks offscreen rendering)."""
     code = (
-        "import os; before = dict(os.environ); import imap_rl, imap_rl.attack, imap_rl.study, imap_rl.report; "
+        "import os; before = dict(os.environ); "
+        "import imap_rl, imap_rl.attack, imap_rl.studies.study, imap_rl.studies.report; "
         "from imap_rl import AttackConfig, attack, load_victim; "
         "changed = {k for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)}; "
         "print(sorted(changed))"
@@ -233,10 +234,10 @@ def test_render_to_a_folder_is_refused_before_the_episode_is_rendered(tmp_path):
 def test_option_help_drops_library_only_remarks_and_keeps_its_parentheses():
     """A field docstring's remark for library callers is left out of its option help, in parentheses of its own
     or after a ";" inside others, and the parentheses around it stay balanced."""
-    from imap_rl.cliconfig import _help
+    from imap_rl.cli.options import _help
 
     assert _help("Seed (library calls: also a Generator).") == "Seed."
-    remark = "Task: a name (see it; library calls: also a :class:`~imap_rl.tasks.Task`)."
+    remark = "Task: a name (see it; library calls: also a :class:`~imap_rl.envs.tasks.Task`)."
     assert _help(remark) == "Task: a name (see it)."
     assert _help("Victim; library calls: also an object") == "Victim"
     assert _help("Task: {tasks}.").startswith("Task: hopper, ")

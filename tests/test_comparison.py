@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
-from imap_rl.comparison import compare, load_reference, render_markdown
 from imap_rl.errors import ImapError
-from imap_rl.report import Row
+from imap_rl.studies.comparison import compare, load_reference, render_markdown
+from imap_rl.studies.report import Row
 
 
 def ref_doc(rows=None):
@@ -189,7 +189,7 @@ def test_cli_report_with_a_bad_reference_is_one_error_line_and_writes_nothing(tm
 def test_report_of_the_committed_dense_zoo_records_sets_the_paper_beside_them(tmp_path):
     from pathlib import Path
 
-    from imap_rl.report import report
+    from imap_rl.studies.report import report
 
     root = Path(__file__).parent.parent / "experiments" / "dense-zoo"
     rep = report([root], tmp_path, videos=False, plots=False, reference=root / "paper.json")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.critics import Critics
+from imap_rl.algo.critics import Critics
 
 OBS_DIM, N, EPOCHS, MB = 5, 512, 3, 128
 
@@ -117,7 +117,7 @@ def test_works_from_a_script_without_a_main_guard(tmp_path):
     script = tmp_path / "user_script.py"
     script.write_text(
         "import numpy as np\n"
-        "from imap_rl.critics import Critics\n"
+        "from imap_rl.algo.critics import Critics\n"
         "c = Critics(3, (8,), 1e-3, 0.5, process=True)\n"
         "x = np.ones((4, 3), np.float32)\n"
         "c.fit(x, {'ex': np.ones(4, np.float32)}, np.stack([np.arange(4)]), 2)\n"

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from imap_rl.tasks import get_task
-from imap_rl.threats.single_agent import SingleAgentThreat
-from imap_rl.victims import load_victim
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.threats.single_agent import SingleAgentThreat
+from imap_rl.envs.victims import load_victim
 
 
 @pytest.mark.parametrize("task_name", ["hopper", "walker2d", "halfcheetah", "ant"])

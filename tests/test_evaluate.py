@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from imap_rl.envs.threats import perturb_observation, project, random_direction
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
-from imap_rl.threats import perturb_observation, project, random_direction
 
 # the design notes' no-attack means over 50 episodes (reset(seed=i), deterministic, v4 envs)
 REFERENCE = {
@@ -58,10 +58,10 @@ def test_same_config_gives_same_results():
 
 
 def test_episode_seeds_and_noise_streams_do_not_depend_on_envs():
+    from imap_rl.envs.tasks import get_task
+    from imap_rl.envs.threats import SingleAgentThreat
+    from imap_rl.envs.victims import load_victim
     from imap_rl.evaluate import random_attack, run_episodes
-    from imap_rl.tasks import get_task
-    from imap_rl.threats import SingleAgentThreat
-    from imap_rl.victims import load_victim
 
     task, victim = get_task("hopper"), load_victim("builtin:hopper")
     seen: dict[int, list] = {}

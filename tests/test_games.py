@@ -4,13 +4,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from imap_rl.envs.games import GAMES, KickAndDefend, YouShallNotPass, make_game, scene_xml
+from imap_rl.envs.games.physics import Scene
+from imap_rl.envs.tasks import resolve_task
+from imap_rl.envs.threats import make_threat
+from imap_rl.envs.victims import load_victim
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
-from imap_rl.games import GAMES, KickAndDefend, YouShallNotPass, make_game, scene_xml
-from imap_rl.games.physics import Scene
-from imap_rl.tasks import resolve_task
-from imap_rl.threats import make_threat
-from imap_rl.victims import load_victim
 
 LEGACY_HUMANOID_KG = 39.646
 
@@ -150,7 +150,7 @@ def test_bad_game_inputs(zoo, tmp_path, monkeypatch):
         load_victim("zoo:multicomp/KickAndDefend-v0/agent1_parameters-v1.pkl", resolve_task("you-shall-not-pass"))
     with pytest.raises(ImapError, match="unknown game"):
         make_game("tic-tac-toe")
-    import imap_rl.zoo.manifest as manifest
+    import imap_rl.envs.zoo.manifest as manifest
 
     monkeypatch.setenv("IMAP_RL_ZOO", str(tmp_path))
     monkeypatch.setattr(manifest, "_beside_checkout", lambda: tmp_path / "elsewhere")
@@ -173,7 +173,7 @@ def test_bad_game_inputs(zoo, tmp_path, monkeypatch):
     ],
 )
 def test_single_agent_options_are_refused_on_games(given, flag):
-    from imap_rl.config import AttackConfig
+    from imap_rl.algo.config import AttackConfig
 
     AttackConfig(task="kick-and-defend", method="ap-marl").validate()  # the defaults pass
     with pytest.raises(ImapError, match=f"^{flag} does not apply to kick-and-defend"):

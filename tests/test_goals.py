@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from imap_rl.cli import app
+from imap_rl.cli.app import app
+from imap_rl.envs.tasks import GOAL_TASKS, get_task
+from imap_rl.envs.victims import load_victim
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
-from imap_rl.tasks import GOAL_TASKS, get_task
-from imap_rl.victims import load_victim
 
 
 @pytest.mark.parametrize("name", sorted(GOAL_TASKS))
@@ -52,7 +52,7 @@ def test_her_trains_on_a_maze_whose_episode_goes_on_at_the_goal_while_the_task_e
     assert ends == {"task": True, "her": False}
     assert get_task("fetch-reach").her_env_kwargs == {}  # Fetch never ends an episode at its goal
     # the victim's card says which environment it was trained on
-    from imap_rl.victim_training import TrainVictimConfig, _training_env
+    from imap_rl.envs.victims.training import TrainVictimConfig, _training_env
 
     trained = _training_env(TrainVictimConfig(task="point-umaze", algo="sac", her=True))
     assert trained == {"id": "PointMaze_UMaze-v3", "kwargs": {"continuing_task": True}, "max_episode_steps": 300}
@@ -155,7 +155,7 @@ def test_a_her_victim_trains_registers_and_acts_as_sb3_predicts(tmp_path, monkey
 def test_goal_tasks_restart_their_environments_on_resume():
     """Their goal is kept outside MuJoCo's state, so a checkpoint holds no environment state for them (the trainer
     restarts the environments on resume instead of continuing with wrong goals)."""
-    from imap_rl.threats import make_threat
+    from imap_rl.envs.threats import make_threat
 
     threat = make_threat("fetch-reach", None, 2)
     threat.reset(seed=0)

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.errors import ImapError
-from imap_rl.victims.gym_compete import (
+from imap_rl.envs.victims.gym_compete import (
     GymCompeteVictim,
     infer_layout,
     layout_size,
     unpickle_parameters,
     victim_from_parameters,
 )
+from imap_rl.errors import ImapError
 
 # Legacy (MuJoCo <= 2.1.1) humanoid torso mass: the zoo's observation statistics carry it.
 LEGACY_TORSO_MASS = 8.32

@@ -16,11 +16,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from imap_rl.bonuses import BonusConfig
-from imap_rl.config import AttackConfig
+from imap_rl.algo.bonuses import BonusConfig
+from imap_rl.algo.config import AttackConfig
+from imap_rl.algo.ppo import PPOConfig
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig
-from imap_rl.ppo import PPOConfig
 from imap_rl.rundir import RunDir
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -117,7 +117,7 @@ def test_cli_attack_options_error_in_one_line(tmp_path_factory, option, value):
 
 @pytest.fixture(scope="module")
 def builtin_bytes():
-    from imap_rl.victims.native import builtin_path
+    from imap_rl.envs.victims.native import builtin_path
 
     return builtin_path("hopper").read_bytes()
 
@@ -136,7 +136,7 @@ corruptions = dict(how=st.sampled_from(["truncate", "flip", "smear"]), where=st.
 
 def _act_finite_or_error(victim):
     try:
-        from imap_rl.victims.base import finite_actions
+        from imap_rl.envs.victims.base import finite_actions
 
         x = np.zeros((3, victim.obs_dim), np.float32)
         finite_actions(victim, victim.act(victim.normalize(x)))
@@ -147,7 +147,7 @@ def _act_finite_or_error(victim):
 @SETTINGS
 @given(**corruptions)
 def test_corrupted_native_victim_loads_or_errors(tmp_path_factory, builtin_bytes, how, where, byte):
-    from imap_rl.victims import load_victim
+    from imap_rl.envs.victims import load_victim
 
     f = tmp_path_factory.mktemp("npz") / "v.npz"
     f.write_bytes(_corrupt(builtin_bytes, how, where, byte))
@@ -164,8 +164,8 @@ def test_corrupted_native_victim_loads_or_errors(tmp_path_factory, builtin_bytes
 )
 def test_corrupted_zoo_formats_load_or_error(zoo, name):
     """The ATLA (torch zip) and gym_compete (pickle) formats through the restricted unpickler, corrupted."""
-    from imap_rl.victims.atla import load_checkpoint, victim_from_checkpoint
-    from imap_rl.victims.gym_compete import unpickle_parameters, victim_from_parameters
+    from imap_rl.envs.victims.atla import load_checkpoint, victim_from_checkpoint
+    from imap_rl.envs.victims.gym_compete import unpickle_parameters, victim_from_parameters
 
     data = (Path(zoo) / name).read_bytes()
 
@@ -204,7 +204,7 @@ def test_corrupted_checkpoint_is_reported(tmp_path_factory, how, where, byte):
 @SETTINGS
 @given(text=st.text(max_size=300))
 def test_garbage_metrics_file_is_cut_back_not_fatal(tmp_path_factory, text):
-    from imap_rl.trainer import METRIC_FIELDS
+    from imap_rl.algo.trainer import METRIC_FIELDS
 
     run = RunDir(tmp_path_factory.mktemp("m"))
     run.metrics_path.write_text(text)
@@ -242,7 +242,7 @@ def _adversary_file(tmp_path_factory, **changes):
 def test_an_adversary_file_with_the_wrong_contents_is_one_error_line(tmp_path_factory, change, message):
     import torch
 
-    from imap_rl.adversary import load_adversary
+    from imap_rl.algo.adversary import load_adversary
 
     if "obs_rms" in change:  # torch's weights-only loader takes tensors, not arrays
         change = {"obs_rms": {k: torch.as_tensor(v) for k, v in change["obs_rms"].items()}}
@@ -256,7 +256,7 @@ def test_an_adversary_file_with_the_wrong_contents_is_one_error_line(tmp_path_fa
 @SETTINGS
 @given(**corruptions)
 def test_a_corrupted_adversary_file_loads_or_is_one_error_line(tmp_path_factory, how, where, byte):
-    from imap_rl.adversary import load_adversary
+    from imap_rl.algo.adversary import load_adversary
 
     path = tmp_path_factory.mktemp("adv") / "adversary.pt"
     path.write_bytes(_corrupt(_adversary_file(tmp_path_factory), how, where, byte))
@@ -289,7 +289,7 @@ HOSTILE = [None, "x", True, -1, 0, 10**15, -1.5, float("nan"), float("inf"), [],
 
 
 def _configs():
-    from imap_rl.victim_training import TrainVictimConfig
+    from imap_rl.envs.victims.training import TrainVictimConfig
 
     def attack(**kw):
         return AttackConfig(**kw)

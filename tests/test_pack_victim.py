@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from cli_helpers import one_error_line, run
 
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import load_victim
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from imap_rl.cli import app
-from imap_rl.portfolio import GAME_PORTFOLIO, PORTFOLIO, portfolio_for
+from imap_rl.cli.app import app
+from imap_rl.studies.portfolio import GAME_PORTFOLIO, PORTFOLIO, portfolio_for
 
 SMALL = ["--envs", "8", "--steps-per-update", "1024", "--minibatch", "256", "--epochs", "2", "--eval-episodes", "3"]
 

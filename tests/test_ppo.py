@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from imap_rl.ppo import ReturnNormalizer, RunningMeanStd, gae, log_prob, mix_advantages, policy_loss
-from imap_rl.schedules import Schedule
+from imap_rl.algo.ppo import ReturnNormalizer, RunningMeanStd, gae, log_prob, mix_advantages, policy_loss
+from imap_rl.algo.schedules import Schedule
 
 
 def naive_gae(r, v, v_next, term, done, gamma, lam):

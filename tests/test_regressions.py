@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imap_rl.victims.native import builtin_path
+from imap_rl.envs.victims.native import builtin_path
 
 #: a tiny attack (2 updates)
 TINY = [

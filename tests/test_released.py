@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
+from imap_rl.envs.victims import load_victim
+from imap_rl.envs.victims.released import load_released, released_target
+from imap_rl.envs.zoo import attacker_aliases, find_entry
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
-from imap_rl.victims import load_victim
-from imap_rl.victims.released import load_released, released_target
-from imap_rl.zoo import attacker_aliases, find_entry
 
 ATTACKERS = "mujoco_robust/attackers"
 

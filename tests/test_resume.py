@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imap_rl.bonuses.coverage import PolicyCoverage
+from imap_rl.algo.bonuses.coverage import PolicyCoverage
 
 #: metrics.csv columns that measure time or memory, not the training
 CLOCK = {"time_s", "fps", "t_collect", "t_bonus", "t_learn", "rss_mb"}

@@ -4,8 +4,8 @@ import pickle
 import numpy as np
 import pytest
 
+from imap_rl.envs.victims.safe_pickle import Inert, RestrictedUnpickler, restricted_loads
 from imap_rl.errors import ImapError
-from imap_rl.victims.safe_pickle import Inert, RestrictedUnpickler, restricted_loads
 
 
 def _pickle_naming(module: str, name: str) -> bytes:

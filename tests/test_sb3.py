@@ -4,9 +4,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import load_victim
 from imap_rl.errors import ImapError
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
 
 
 @pytest.fixture(scope="module")

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import CallableVictim, load_victim
 from imap_rl.errors import ImapError
-from imap_rl.tasks import get_task
-from imap_rl.victims import CallableVictim, load_victim
 
 
 @pytest.fixture(scope="module")

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from imap_rl.cli import app
-from imap_rl.config import AttackConfig
+from imap_rl.algo.config import AttackConfig
+from imap_rl.cli.app import app
+from imap_rl.envs.tasks import Goal, get_task
+from imap_rl.envs.threats.single_agent import SingleAgentThreat
+from imap_rl.envs.victims import load_victim
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
-from imap_rl.report import report
-from imap_rl.study import StudySpec, run_study
-from imap_rl.tasks import Goal, get_task
-from imap_rl.threats.single_agent import SingleAgentThreat
-from imap_rl.victims import load_victim
+from imap_rl.studies.report import report
+from imap_rl.studies.study import StudySpec, run_study
 
 
 def test_each_sparse_task_is_a_goal_over_its_dense_task():

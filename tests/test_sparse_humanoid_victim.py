@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from cli_helpers import clean_evaluation
 
-from imap_rl.tasks import get_task
-from imap_rl.victims.trained import verified
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims.trained import verified
 
 
 def test_the_shipped_humanoid_is_the_default_victim_and_reaches_its_goal(tmp_path, monkeypatch):

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from imap_rl.errors import ImapError
-from imap_rl.report import Row, report
-from imap_rl.study import StudySpec, cell_name, run_study
+from imap_rl.studies.report import Row, report
+from imap_rl.studies.study import StudySpec, cell_name, run_study
 
 TINY_OPTIONS = """
 [options]
@@ -399,7 +399,7 @@ def test_reuse_copies_finished_cells_with_the_same_settings_only(tiny_study, tmp
     never trained again); one with other settings is not; a missing reuse folder is an error."""
     src, _ = tiny_study
     records = tmp_path / "records"
-    from imap_rl.study import copy_records
+    from imap_rl.studies.study import copy_records
 
     copy_records([src / "study"], records / "runs")
     (tmp_path / "s").mkdir()
@@ -422,7 +422,7 @@ def test_reuse_copies_finished_cells_with_the_same_settings_only(tiny_study, tmp
             options=TINY_OPTIONS.replace("eval_episodes = 3", "eval_episodes = 4"),
         )
     )
-    from imap_rl.study import prepare_study
+    from imap_rl.studies.study import prepare_study
 
     prepare_study(other, tmp_path / "other")
     assert not (tmp_path / "other" / "runs" / other.cells()[0].name).exists()  # other settings: not reused
@@ -439,7 +439,7 @@ def test_a_record_keeps_its_metrics_thinned_and_compressed_and_reads_them_back(t
     import gzip
 
     from imap_rl.rundir import RunDir
-    from imap_rl.study import copy_records
+    from imap_rl.studies.study import copy_records
 
     src, _ = tiny_study
     first, again = tmp_path / "a", tmp_path / "b"
@@ -475,9 +475,9 @@ def _metric_rows(run):
 def test_an_unfinished_cell_moves_to_another_machine_and_resumes_there(tiny_study, tmp_path):
     """`records --unfinished` copies a stopped cell's checkpoint; a study that reuses that folder resumes the cell
     and ends with the numbers of the cell that was never stopped."""
+    from imap_rl.algo.config import AttackConfig
     from imap_rl.attack import attack
-    from imap_rl.config import AttackConfig
-    from imap_rl.study import copy_records
+    from imap_rl.studies.study import copy_records
 
     study_tmp, spec = tiny_study
     cell = next(c for c in spec.cells() if c.config.method == "pc" and c.config.seed == 1)
@@ -523,7 +523,7 @@ def _dir(victim: str) -> str:
 
 def test_every_follow_up_the_report_lists_for_the_committed_dense_zoo_records_is_in_the_spec():
     """The spec's [[study.extra]] cells are the protocol's follow-ups of its finished rows, none forgotten."""
-    from imap_rl.report import build_rows, find_runs, follow_ups
+    from imap_rl.studies.report import build_rows, find_runs, follow_ups
 
     root = Path(__file__).parent.parent / "experiments"
     cells = StudySpec.from_toml(root / "dense-zoo.toml").cells()
@@ -562,7 +562,7 @@ def _runs(rows):
 
 
 def test_follow_ups_are_the_strongest_regulariser_with_br_and_another_seed_where_the_top_two_overlap():
-    from imap_rl.report import follow_ups
+    from imap_rl.studies.report import follow_ups
 
     base = [_row("none", [1000.0]), _row("sc", [500.0, 520.0]), _row("r", [900.0, 950.0]), _row("d", [800.0, 810.0])]
     base[0].steps = None
@@ -615,7 +615,7 @@ def test_a_record_of_the_wrong_shape_is_one_error_naming_its_file_and_nothing_is
     import shutil
     from pathlib import Path
 
-    from imap_rl.report import report
+    from imap_rl.studies.report import report
 
     src = Path(__file__).parent.parent / "experiments" / "dense-zoo" / "runs" / "hopper-zoo-PPO-hopper-pc-2M-s0"
     run = tmp_path / "runs" / src.name
@@ -631,7 +631,7 @@ def test_a_record_of_the_wrong_shape_is_one_error_naming_its_file_and_nothing_is
 
 
 def test_a_row_where_no_attack_moves_the_victim_has_no_bold_cell():
-    from imap_rl.report import render_markdown
+    from imap_rl.studies.report import render_markdown
 
     def row(attack, values, metric):
         r = _row(attack, values, metric)

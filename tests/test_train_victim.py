@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from cli_helpers import one_error_line, run
 
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import load_victim
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_a_trained_victim_is_measured_registered_and_found_by_name(registry, algo):
     import stable_baselines3 as sb3
 
-    from imap_rl.victims.sb3 import _read_vecnormalize
+    from imap_rl.envs.victims.sb3 import _read_vecnormalize
 
     # any layer sizes load as a victim; --critics and --lr reach SB3
     net = ["--net", "32,16", "--critics", "3", "--lr", "5e-4", "--ent-coef", "auto_0.1", "--tau", "0.03"]
@@ -155,7 +155,7 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from imap_rl.victim_training import TrainVictimConfig, make_sb3_model, make_training_env, warm_start
+    from imap_rl.envs.victims.training import TrainVictimConfig, make_sb3_model, make_training_env, warm_start
 
     small = ["--algo", "sac", "--net", "32,16", "--eval-episodes", "2"]
     assert run("train-victim", "--task", "sparse-hopper", "--steps", "300", *small, "--name", "a").exit_code == 0
@@ -204,7 +204,7 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
     import shutil
     import zipfile
 
-    from imap_rl.victims.trained import sha256
+    from imap_rl.envs.victims.trained import sha256
 
     class Boom:
         def __reduce__(self):
@@ -232,8 +232,8 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
 def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry):
     """SAC's replay buffer is sized to the first run's --steps: a resume asking for more than it holds is refused
     (the checkpoint kept), one within it finishes."""
+    from imap_rl.envs.victims.training import TrainVictimConfig, train_victim
     from imap_rl.errors import ImapError
-    from imap_rl.victim_training import TrainVictimConfig, train_victim
 
     class Stop(Exception):
         pass
@@ -259,7 +259,7 @@ def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry)
 def test_a_checkpoint_older_than_a_setting_resumes_with_its_default():
     from dataclasses import asdict
 
-    from imap_rl.victim_training import TrainVictimConfig, _settings
+    from imap_rl.envs.victims.training import TrainVictimConfig, _settings
 
     cfg = asdict(TrainVictimConfig(task="ant-waypoints", algo="sac"))
     older = {k: v for k, v in cfg.items() if k not in ("ent_coef", "tau")}

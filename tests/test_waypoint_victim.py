@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.tasks.waypoints import heading_frame
+from imap_rl.envs.victims.base import ObsNormalizer
+from imap_rl.envs.victims.waypoints import MazeGeometry, WaypointVictim, load_waypoint_victim
 from imap_rl.errors import ImapError
-from imap_rl.tasks import get_task
-from imap_rl.tasks.waypoints import heading_frame
-from imap_rl.victims.base import ObsNormalizer
-from imap_rl.victims.waypoints import MazeGeometry, WaypointVictim, load_waypoint_victim
 
 U_MAZE = [[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 1, 1, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]]
 
@@ -99,7 +99,7 @@ def test_the_shipped_waypoint_ant_reaches_the_goal_of_both_mazes(tmp_path, monke
     reaches none."""
     from cli_helpers import clean_evaluation
 
-    from imap_rl.victims.trained import verified
+    from imap_rl.envs.victims.trained import verified
 
     monkeypatch.setenv("IMAP_RL_VICTIMS", str(tmp_path / "empty"))  # the package's copy, not a registry's
     folder, card = verified("ant-waypoints-sac-port", get_task("ant-waypoints"))

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from imap_rl.tasks import get_task
-from imap_rl.tasks.waypoints import FAR, NEAR, PROGRESS, REACHED, heading_frame, upright
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.tasks.waypoints import FAR, NEAR, PROGRESS, REACHED, heading_frame, upright
 
 
 def test_the_observation_is_antmazes_and_the_waypoint_offset():
@@ -18,7 +18,7 @@ def test_the_observation_is_antmazes_and_the_waypoint_offset():
     assert NEAR <= np.linalg.norm(obs[-2:]) <= FAR
     # the first 105 values are Ant-v5's observation without x, y: what AntMaze's ``observation`` holds
     np.testing.assert_allclose(obs[:105], u.ant._get_obs()[2:])
-    from imap_rl.tasks.goals import _register_robotics
+    from imap_rl.envs.tasks.goals import _register_robotics
 
     _register_robotics()
     import gymnasium as gym

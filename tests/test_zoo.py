@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from imap_rl.envs.tasks import get_task
+from imap_rl.envs.victims import load_victim
+from imap_rl.envs.zoo import entries, fetch, find_entry, read_verified, resolve_alias, victim_aliases
+from imap_rl.envs.zoo.manifest import MANIFEST
 from imap_rl.errors import ImapError
-from imap_rl.tasks import get_task
-from imap_rl.victims import load_victim
-from imap_rl.zoo import entries, fetch, find_entry, read_verified, resolve_alias, victim_aliases
-from imap_rl.zoo.manifest import MANIFEST
 
 SHARED_MANIFEST = Path(__file__).resolve().parents[1].parent / "shared" / "zoo" / "MANIFEST.tsv"
 
@@ -73,7 +73,7 @@ def test_tampered_file_is_refused_before_deserialisation(zoo, tmp_path, monkeypa
 def test_missing_zoo_file_names_the_fix(tmp_path, monkeypatch):
     # no zoo anywhere: neither $IMAP_RL_ZOO nor ../shared/zoo beside the checkout holds the file
     monkeypatch.setenv("IMAP_RL_ZOO", str(tmp_path))
-    monkeypatch.setattr("imap_rl.zoo.manifest._beside_checkout", lambda: tmp_path / "no-shared-zoo")
+    monkeypatch.setattr("imap_rl.envs.zoo.manifest._beside_checkout", lambda: tmp_path / "no-shared-zoo")
     entry = find_entry("mujoco_robust/RADIAL/hopper.model")
     with pytest.raises(ImapError, match="not found.*imap-rl zoo fetch"):
         read_verified(entry, tmp_path)

@@ -9,16 +9,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .algo.config import AttackConfig
+from .algo.trainer import METRIC_FIELDS, Trainer
 from .blas import one_blas_thread
-from .config import AttackConfig
+from .envs.tasks import Task
+from .envs.threats import build_training_threat
+from .envs.victims import Victim
 from .errors import ImapError
 from .evaluate import evaluate_adversary, versions
 from .io import atomic_write_json, check_writable
 from .rundir import RunDir, default_run_path
-from .tasks import Task
-from .threats import build_training_threat
-from .trainer import METRIC_FIELDS, Trainer
-from .victims import Victim
 
 UpdateFn = Callable[[dict[str, float], AttackConfig], None]
 EvalProgressFn = Callable[[str, int], Callable[[int], None]]
@@ -96,8 +96,8 @@ def attack(
 
     ``config`` holds every setting (:class:`AttackConfig`); ``task``, ``victim`` and any other
     ``AttackConfig`` field given as a keyword replace its values. ``task`` is a task name or a
-    :class:`~imap_rl.tasks.Task` (``Task.from_env`` wraps a Gymnasium env factory), ``victim`` a
-    victim spec or a :class:`~imap_rl.victims.Victim` object. ``resume`` continues the run in that
+    :class:`~imap_rl.envs.tasks.Task` (``Task.from_env`` wraps a Gymnasium env factory), ``victim`` a
+    victim spec or a :class:`~imap_rl.envs.victims.Victim` object. ``resume`` continues the run in that
     directory from its last checkpoint (a run whose victim or task was a Python object needs the
     object passed again).
     """

@@ -25,7 +25,7 @@ def one_blas_thread(fn: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         from threadpoolctl import threadpool_limits
 
-        from .bonuses import knn  # noqa: F401 — loads faiss (and its OpenBLAS) first, so the limit reaches it
+        from .algo.bonuses import knn  # noqa: F401 — loads faiss (and its OpenBLAS) first, so the limit reaches it
 
         with threadpool_limits(limits=1, user_api="blas"):
             return fn(*args, **kwargs)

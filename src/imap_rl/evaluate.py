@@ -24,9 +24,9 @@ import numpy as np
 
 from . import __version__
 from .blas import one_blas_thread
+from .envs.tasks import GameTask, resolve_task
+from .envs.threats import Norm, SlotThreat, make_threat, random_direction
 from .errors import ImapError, check_field_types, check_range
-from .tasks import GameTask, resolve_task
-from .threats import Norm, SlotThreat, make_threat, random_direction
 
 ATTACKS: tuple[str, ...] = ("none", "random")
 GAME_ATTACKS: tuple[str, ...] = ("none", "random", "zoo")
@@ -87,7 +87,7 @@ class EvaluateConfig:
                 "game the attacks are opponents (none: do-nothing, random, zoo)"
             )
         if self.adversary is not None:
-            from .victims.released import is_released_spec
+            from .envs.victims.released import is_released_spec
 
             if game:
                 raise ImapError(
@@ -267,8 +267,8 @@ def baseline_attacks(task_name: str, names: tuple[str, ...], norm: Norm, act_dim
         elif name == "random":
             out[name] = random_attack(norm, act_dim)
         else:  # zoo opponent of a game
-            from .games.base import CTRL_LIMIT
-            from .victims import load_victim
+            from .envs.games.base import CTRL_LIMIT
+            from .envs.victims import load_victim
 
             task = resolve_task(task_name)
             assert isinstance(task, GameTask)  # the zoo opponent is a game's baseline only
@@ -306,7 +306,7 @@ def evaluate(cfg: EvaluateConfig, progress: EpisodeProgress | None = None) -> di
     task = resolve_task(cfg.task)
     released = None
     if cfg.adversary is not None:  # read and checked against the task before any environment is made
-        from .victims.released import load_released
+        from .envs.victims.released import load_released
 
         released = load_released(cfg.adversary)
         released.check_fits(cfg.task, task.obs_dim, task.obs_dim)

@@ -1,0 +1,255 @@
+"""The settings of an attack run: :class:`AttackConfig`, the single source of every option's name, default and
+help (the command line is generated from it, :mod:`imap_rl.cli.app.options`), and its validation."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from ..envs.tasks import Task, resolve_task
+from ..envs.threats import THREATS
+from ..envs.threats.factory import SIM_BACKENDS
+from ..envs.victims import Victim
+from ..errors import ImapError, check_field_types, check_range
+from .bonuses import METHODS, SCORED_STATES, BonusConfig
+from .bonuses.knn import LISTS as PC_LISTS
+from .ppo import PPOConfig
+from .schedules import SCHEDULES
+
+#: How a run records a task or victim that was given as a Python object (not resumable by name).
+OBJECT = "object:"
+
+
+@dataclass
+class AttackConfig:
+    """Everything that defines an attack run (the CLI's defaults come from here)."""
+
+    task: str | Task = "hopper"
+    """Task, a name of the task registry: {tasks} (imap-rl tasks lists them with their sizes, ε and victims;
+    library calls: also a :class:`~imap_rl.envs.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
+    victim: str | Victim | None = None
+    """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper; library calls:
+    also a :class:`~imap_rl.envs.victims.Victim` object)."""
+    method: str = "pc"
+    """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d; on the command line also auto (a short
+    portfolio sharing --steps: IMAP-PC and IMAP-R, games IMAP-PC+BR and AP-MARL; the strongest is reported)."""
+    schedule: str = "const"
+    """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
+    advantage_units: str = "raw"
+    """How the two streams' advantages are put on one scale before ``A_ex + τ·A_in``: ``raw`` (the
+    authors' code: both in raw reward units, so the intrinsic reward's size sets its weight) or
+    ``per-stream`` (each stream divided by its own return std first, so τ = 1 weighs the streams
+    equally whatever their sizes; this project's rule before docs/imap-as-implemented.md)."""
+    threat: str = "observation"
+    """observation (perturb the victim's input) or action (perturb its output). Games have one
+    threat, the opponent (the adversary plays the other agent): threat, eps, norm, white_box and
+    sim_backend keep their defaults there."""
+    eps: float | None = None
+    """Perturbation radius (default: the task's ε)."""
+    norm: str = "linf"
+    """Perturbation ball: linf or l2."""
+    white_box: bool = False
+    """Use the negated victim reward as the adversary's reward (NOT black-box; for comparison only)."""
+    steps: int = 500_000
+    """Adversary environment steps (the paper uses 5M)."""
+    envs: int = 64
+    """Parallel environments."""
+    steps_per_update: int = 8192
+    """Transitions collected per PPO update (a multiple of envs)."""
+    seed: int = 0
+    """Seed of networks, sampling and environment resets."""
+    eta: float = 10.0
+    """BR step size η."""
+    br_objective: str = "auto"
+    """J_k that BR asks to improve by 20 % per update (docs/design.md, "Temperature schedules"): ``success``, the
+    adversary's success rate over the episodes that ended in the batch, with the target capped at 1
+    (success tasks; a game's adversary succeeds when it wins, a sparse task's when the victim misses
+    the goal); ``per-step``, the adversary's mean extrinsic reward per step of the batch; ``auto``:
+    success in games and sparse tasks, per-step elsewhere."""
+    eval_episodes: int = 100
+    """Deterministic episodes of the final evaluation."""
+    eval_envs: int = 16
+    """Environments of the final evaluation."""
+    checkpoint_every: int = 5
+    """Updates between resumable checkpoints."""
+    snapshot_every: int = 25
+    """Updates between kept adversary snapshots (0: none)."""
+    torch_threads: int = 1
+    """Torch intra-op threads (1 is fastest for 64x64 networks on CPU)."""
+    workers: int = 1
+    """Processes that step the environments and the victim during training (2 uses both cores)."""
+    sim_threads: int = 2
+    """Threads running MuJoCo's steps inside each process (single-agent tasks and games; results
+    unchanged; on this 2-core machine 2 threads gave −1 … +17 % steps/s on Hopper/Ant and 1.8× on
+    the games' collection, docs/performance.md)."""
+    sim_backend: str = "direct"
+    """Simulation of the single-agent tasks: direct (our vectorised stepping of the same MuJoCo
+    models, identical dynamics and results, faster) or gymnasium (each environment's env.step)."""
+    critic_process: bool = True
+    """Fit the two critics in a second process while the policy's PPO epochs run (same results;
+    the update's larger part moves to the second core, docs/performance.md)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    bonus: BonusConfig = field(default_factory=BonusConfig)
+
+    @property
+    def updates(self) -> int:
+        return self.steps // self.steps_per_update
+
+    @property
+    def task_name(self) -> str:
+        return self.task if isinstance(self.task, str) else f"{OBJECT}{self.task.name}"
+
+    @property
+    def victim_name(self) -> str | None:
+        return (
+            self.victim
+            if self.victim is None or isinstance(self.victim, str)
+            else f"{OBJECT}{getattr(self.victim, 'description', type(self.victim).__name__)}"
+        )
+
+    def validate(self) -> None:
+        """Refuse, in one :class:`ImapError` naming the option, any setting a run cannot use."""
+        self._check_objects()
+        task = resolve_task(self.task)
+        self._check_choices(task)
+        if task.is_game:
+            self._check_game()
+        self._check_ranges()
+
+    def _check_objects(self) -> None:
+        """A task or victim given as a Python object (library calls only)."""
+        if not isinstance(self.task, (str, Task)):
+            raise ImapError(f"task must be a task name or a Task, got {self.task!r}")
+        if self.victim is not None and not isinstance(self.victim, str) and not hasattr(self.victim, "act"):
+            raise ImapError(f"victim must be a victim spec or a Victim object, got {self.victim!r}")
+        check_field_types(self, skip=("task",))
+        for what, name in (("task", self.task_name), ("victim", self.victim_name)):
+            if name is None or not name.startswith(OBJECT):
+                continue
+            if isinstance(getattr(self, what), str):
+                raise ImapError(
+                    f"this run's {what} was a Python object given to imap_rl.attack() "
+                    f"({name[len(OBJECT) :]}); resume it from Python: "
+                    f"attack(resume=RUN_DIR, {what}=<the same object>)"
+                )
+            if self.workers != 1:
+                raise ImapError(
+                    f"--workers must be 1 when the {what} is a Python object (it is not sent to worker processes)"
+                )
+
+    def _check_choices(self, task: Any) -> None:
+        """Every setting that names one of a fixed set of choices."""
+        # games: ap-marl is the bonus-free baseline
+        methods = ("ap-marl", *(m for m in METHODS if m != "sa-rl")) if task.is_game else METHODS
+        if self.method not in methods:
+            raise ImapError(f"unknown method '{self.method}' for {self.task}; choose from {', '.join(methods)}")
+        choices = (
+            ("schedule", self.schedule, SCHEDULES),
+            ("--br-objective", self.br_objective, BR_OBJECTIVES),
+            ("--advantage-units", self.advantage_units, ADVANTAGE_UNITS),
+            ("threat", self.threat, THREATS),
+            ("--scored-state", self.bonus.scored_state, SCORED_STATES),
+            ("--pc-lists", self.bonus.pc_lists, PC_LISTS),
+            ("--sim-backend", self.sim_backend, SIM_BACKENDS),
+        )
+        for what, value, allowed in choices:
+            if value not in allowed:
+                raise ImapError(f"unknown {what} '{value}'; choose from {', '.join(allowed)}")
+        if self.norm not in ("linf", "l2"):
+            raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
+        if self.br_objective == "success" and not task.success_task:
+            raise ImapError(
+                f"--br-objective success needs episodes that succeed or fail; {self.task} has a dense "
+                "reward (use per-step or auto, or its sparse task)"
+            )
+
+    def _check_game(self) -> None:
+        """In a game the adversary plays the opponent: the perturbation settings do not apply."""
+        changed = (
+            ("--threat", self.threat != "observation"),
+            ("--eps", self.eps is not None),
+            ("--norm", self.norm != "linf"),
+            ("--white-box", self.white_box),
+            ("--sim-backend", self.sim_backend != "direct"),
+        )
+        given = [flag for flag, set_ in changed if set_]
+        if given:
+            raise ImapError(
+                f"{given[0]} does not apply to {self.task}: in a game the adversary plays the "
+                "opponent; there is no perturbation of the victim"
+            )
+
+    def _check_ranges(self) -> None:
+        """Numbers in range, and the budget's parts consistent with one another."""
+        if not isinstance(self.ppo, PPOConfig) or not isinstance(self.bonus, BonusConfig):
+            raise ImapError("ppo and bonus must be a PPOConfig and a BonusConfig")
+        # beyond the victim's observation clip (action threat: the whole range) nothing changes
+        if self.eps is not None:
+            check_range("--eps", self.eps, 0, EPS_MAX[self.threat] if self.threat in EPS_MAX else None, low_open=True)
+        for flag, value in (
+            ("--steps", self.steps),
+            ("--envs", self.envs),
+            ("--steps-per-update", self.steps_per_update),
+            ("--eval-envs", self.eval_envs),
+            ("--sim-threads", self.sim_threads),
+            ("--checkpoint-every", self.checkpoint_every),
+        ):
+            check_range(flag, value, 1, integer=True)
+        for flag, value in (
+            ("--seed", self.seed),
+            ("--snapshot-every", self.snapshot_every),
+            ("--eval-episodes", self.eval_episodes),
+        ):
+            check_range(flag, value, 0, integer=True)
+        check_range("--eta", self.eta, 0)
+        self.ppo.validate()
+        self.bonus.validate()
+        if self.steps_per_update % self.envs:
+            raise ImapError(
+                f"--steps-per-update ({self.steps_per_update}) must be a positive multiple of --envs ({self.envs})"
+            )
+        if self.steps < self.steps_per_update:
+            raise ImapError(f"--steps ({self.steps}) is less than one update ({self.steps_per_update} steps)")
+        if self.ppo.minibatch < 1 or self.ppo.minibatch > self.steps_per_update:
+            raise ImapError(f"--minibatch must be in [1, {self.steps_per_update}], got {self.ppo.minibatch}")
+        if self.method == "pc" and self.bonus.pc_capacity < self.steps_per_update:
+            raise ImapError(
+                f"--pc-capacity ({self.bonus.pc_capacity}) must hold at least one batch ({self.steps_per_update})"
+            )
+        check_range("--workers", self.workers, 1, integer=True)
+        if self.workers > self.envs:
+            raise ImapError(f"--workers must be in [1, --envs ({self.envs})], got {self.workers}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready; a task or victim given as a Python object is recorded by name, ``object:<name>``."""
+        plain = replace(self, task=self.task_name, victim=self.victim_name)
+        return asdict(plain)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AttackConfig:
+        d = dict(d)
+        # runs recorded before the field existed mixed per-stream-normalised advantages
+        d.setdefault("advantage_units", "per-stream")
+        ppo = PPOConfig(**{**d.pop("ppo", {}), "hidden": tuple(d.get("ppo", {}).get("hidden", PPOConfig.hidden))})
+        bonus = BonusConfig(**{"scored_state": "next", **d.pop("bonus", {})})  # older runs scored s_{t+1}
+        return cls(**d, ppo=ppo, bonus=bonus)
+
+
+BR_OBJECTIVES: tuple[str, ...] = ("auto", "success", "per-step")
+"""Choices of ``AttackConfig.br_objective``."""
+#: Largest ε per threat: the victim's normalised observations are clipped to ±10 (the zoo's clip),
+#: and an action perturbation of 2 half-ranges already reaches every action.
+EPS_MAX = {"observation": 10.0, "action": 2.0}
+ADVANTAGE_UNITS: tuple[str, ...] = ("raw", "per-stream")
+"""Choices of ``AttackConfig.advantage_units``."""
+
+
+def parse_attack(token: str) -> tuple[str, str]:
+    """An attack as studies and reports name it: ``"pc+br"`` → ("pc", "br"); ``"sa-rl"`` → ("sa-rl", "const")."""
+    method, _, schedule = token.partition("+")
+    return method, schedule or "const"
+
+
+def attack_label(method: str, schedule: str) -> str:
+    """The inverse of :func:`parse_attack`: ``pc+br``, ``sa-rl`` (the report's column names)."""
+    return method if schedule == "const" else f"{method}+{schedule}"
