@@ -210,7 +210,7 @@ def run_episodes(
                 if progress:
                     progress(1)
                 started[j] = start(int(j))
-    game, outcomes = getattr(threat, "is_game", False), getattr(threat, "success_task", False)
+    game, outcomes = threat.task_kind == "game", threat.task_kind != "dense"
     return EpisodeStats(
         "",
         returns.tolist(),

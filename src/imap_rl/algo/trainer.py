@@ -88,8 +88,8 @@ class Trainer:
         self.victim_rms = RunningMeanStd((threat.victim_obs_dim,))
         self.ret_ex = ReturnNormalizer(threat.num_envs, p.gamma)
         self.ret_in = ReturnNormalizer(threat.num_envs, p.gamma)
-        self.is_game = bool(getattr(threat, "is_game", False))
-        self.success_task = bool(getattr(threat, "success_task", self.is_game))
+        self.is_game = threat.task_kind == "game"
+        self.success_task = threat.task_kind != "dense"  # episodes end in success or failure
         self.bonus = make_bonus(
             cfg.method,
             threat.obs_dim,

@@ -43,7 +43,7 @@ def record_episode(
         if out.terminated[0] or out.truncated[0]:
             break
     info: dict[str, Any] = {"victim_return": ret, "length": steps}
-    if out is not None and getattr(threat, "success_task", False):
+    if out is not None and threat.task_kind != "dense":
         info["winner"] = "victim" if out.victim_won[0] else "adversary" if out.adversary_won[0] else None
     return frames, info
 

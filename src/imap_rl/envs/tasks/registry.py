@@ -18,13 +18,17 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
 from ...errors import ImapError
+
+TaskKind = Literal["dense", "success", "game"]
+"""How a task's victim is scored: ``dense`` (its return), ``success`` (sparse and goal-conditioned tasks: whether
+it reaches its goal) or ``game`` (two-player games: who wins)."""
 
 
 def _mujoco_warning(message: str) -> None:
@@ -70,12 +74,19 @@ class Task:
     """Sparse tasks: the victim's success criterion (the episode ends on success)."""
     victim_task: str = ""
     """The dense task whose victims serve this one (default: this task)."""
+
+    @property
+    def kind(self) -> TaskKind:
+        """``success`` where episodes end in success or failure (the victim is scored by its success rate),
+        else ``dense``."""
+        return "success" if self.goal is not None else "dense"
+
     is_game = False
 
     @property
     def success_task(self) -> bool:
-        """Whether episodes end in success or failure (the victim is scored by its success rate)."""
-        return self.goal is not None
+        """Whether episodes end in success or failure (``kind != "dense"``)."""
+        return self.kind != "dense"
 
     @property
     def victims_of(self) -> str:
@@ -274,6 +285,7 @@ class GameTask:
     name: str
     obs_dim: int
     act_dim: int
+    kind: TaskKind = "game"
     is_game = True
     success_task = True
     eps = None

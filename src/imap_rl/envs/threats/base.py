@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..tasks.registry import TaskKind
 from .envstate import recurrent_state, rng_state, set_recurrent_state, set_rng_state
 
 
@@ -71,6 +72,8 @@ class ThreatEnv(Protocol):
     obs_dim: int
     act_dim: int
     victim_obs_dim: int
+    task_kind: TaskKind
+    """The task's kind: ``success`` and ``game`` episodes record who succeeded (``victim_won``, ``adversary_won``)."""
 
     @property
     def victim(self) -> Any:
@@ -92,9 +95,17 @@ class SlotThreat:
     obs_dim: int
     act_dim: int
     victim_obs_dim: int
-    is_game: bool = False
-    success_task: bool = False
-    """Episodes end in success or failure (games, sparse tasks): each records who succeeded."""
+    task_kind: TaskKind = "dense"
+
+    @property
+    def is_game(self) -> bool:
+        return self.task_kind == "game"
+
+    @property
+    def success_task(self) -> bool:
+        """Episodes end in success or failure (games, sparse tasks): each records who succeeded."""
+        return self.task_kind != "dense"
+
     _victim: Any  # the Victim under attack (set by the subclass)
 
     def _init_slots(self, n: int) -> None:

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..games import GameSpec, scene_xml
 from ..games.base import CTRL_LIMIT
+from ..tasks.registry import TaskKind
 from ..victims import Victim
 from ..victims.base import finite_actions
 from .base import SlotStep, SlotThreat
@@ -22,8 +23,7 @@ from .sim_threads import SimThreads
 
 
 class OpponentThreat(SlotThreat):
-    is_game = True
-    success_task = True
+    task_kind: TaskKind = "game"
 
     chunk = 2
     """Games per work item of the simulation threads."""

@@ -28,8 +28,7 @@ def _worker(conn: Any, factory: Factory, n: int) -> None:
             threat.obs_dim,
             threat.act_dim,
             threat.victim_obs_dim,
-            bool(getattr(threat, "is_game", False)),
-            bool(getattr(threat, "success_task", False)),
+            threat.task_kind,
             threat.victim.description,
         )
     )
@@ -63,7 +62,7 @@ class ParallelThreat:
             self.conns.append(parent)
             self.procs.append(proc)
         infos = [c.recv() for c in self.conns]
-        self.obs_dim, self.act_dim, self.victim_obs_dim, self.is_game, self.success_task, desc = infos[0]
+        self.obs_dim, self.act_dim, self.victim_obs_dim, self.task_kind, desc = infos[0]
         self.victim = SimpleNamespace(description=desc)
         self.num_envs = n_envs
 

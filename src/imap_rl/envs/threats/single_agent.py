@@ -67,7 +67,7 @@ class SingleAgentThreat(SlotThreat):
         self._direct = direct_stepper(self.envs, task.env_id, sim_threads) if direct else None
         self._elapsed = np.zeros(n_envs, np.int64)
         self.goal = task.goal
-        self.success_task = task.goal is not None
+        self.task_kind = task.kind
         self._init_slots(n_envs)
 
     _SLOT_ARRAYS = (*SlotThreat._SLOT_ARRAYS, "_elapsed")
