@@ -20,7 +20,8 @@ from pathlib import Path
 
 from imap_rl.attack import attack
 from imap_rl.evaluate import versions
-from imap_rl.studies.study import StudySpec, run_study
+from imap_rl.studies.spec import StudySpec
+from imap_rl.studies.study import run_study
 
 
 def _adversary_returns(study: Path) -> dict[str, list[float]]:

@@ -4,7 +4,7 @@ Two loops, alternated for ``--rounds`` rounds so that both see the same machine 
 
   * ``plain SB3``: the script a user would write — ``make_vec_env`` of the Gymnasium env, ``VecNormalize``,
     ``PPO("MlpPolicy")`` (or SAC) with SB3's defaults, ``learn(steps)``, with torch's default thread count;
-  * ``train-victim``: :func:`imap_rl.envs.victims.training.train_victim`'s training part — the task's env,
+  * ``train-victim``: :func:`imap_rl.victim_training.train_victim`'s training part — the task's env,
     the same model, ``learn(steps)`` with its progress callback and its torch thread count
     (``TrainVictimConfig.torch_threads``; the measurement and the files after training are not timed: plain
     SB3 does neither).
@@ -26,7 +26,7 @@ from pathlib import Path
 from throughput import cpu_model
 
 from imap_rl.envs.tasks import get_task
-from imap_rl.envs.victims.training import TrainVictimConfig, _progress_callback, make_sb3_model, make_training_env
+from imap_rl.victim_training import TrainVictimConfig, _progress_callback, make_sb3_model, make_training_env
 
 
 def plain_sb3(env_id: str, kwargs: dict, algo: str, steps: int, seed: int, limit: int, threads: int) -> float:

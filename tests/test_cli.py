@@ -85,8 +85,8 @@ def test_task_and_victim_help_name_every_task_and_scheme():
     from imap_rl.cli.options import field_help
     from imap_rl.envs.tasks import GAME_TASKS, TASKS
     from imap_rl.envs.victims import SCHEMES
-    from imap_rl.envs.victims.training import TrainVictimConfig
     from imap_rl.evaluate import EvaluateConfig
+    from imap_rl.victim_training import TrainVictimConfig
 
     for cls in (AttackConfig, EvaluateConfig, TrainVictimConfig):
         words = set(re.findall(r"[a-z0-9-]+", field_help(cls, "task")))

@@ -52,7 +52,7 @@ def test_her_trains_on_a_maze_whose_episode_goes_on_at_the_goal_while_the_task_e
     assert ends == {"task": True, "her": False}
     assert get_task("fetch-reach").her_env_kwargs == {}  # Fetch never ends an episode at its goal
     # the victim's card says which environment it was trained on
-    from imap_rl.envs.victims.training import TrainVictimConfig, _training_env
+    from imap_rl.victim_training import TrainVictimConfig, _training_env
 
     trained = _training_env(TrainVictimConfig(task="point-umaze", algo="sac", her=True))
     assert trained == {"id": "PointMaze_UMaze-v3", "kwargs": {"continuing_task": True}, "max_episode_steps": 300}

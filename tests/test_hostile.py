@@ -289,7 +289,7 @@ HOSTILE = [None, "x", True, -1, 0, 10**15, -1.5, float("nan"), float("inf"), [],
 
 
 def _configs():
-    from imap_rl.envs.victims.training import TrainVictimConfig
+    from imap_rl.victim_training import TrainVictimConfig
 
     def attack(**kw):
         return AttackConfig(**kw)

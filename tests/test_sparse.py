@@ -17,7 +17,8 @@ from imap_rl.envs.victims import load_victim
 from imap_rl.errors import ImapError
 from imap_rl.evaluate import EvaluateConfig, evaluate
 from imap_rl.studies.report import report
-from imap_rl.studies.study import StudySpec, run_study
+from imap_rl.studies.spec import StudySpec
+from imap_rl.studies.study import run_study
 
 
 def test_each_sparse_task_is_a_goal_over_its_dense_task():

@@ -14,7 +14,8 @@ import pytest
 
 from imap_rl.errors import ImapError
 from imap_rl.studies.report import Row, report
-from imap_rl.studies.study import StudySpec, cell_name, run_study
+from imap_rl.studies.spec import StudySpec, cell_name
+from imap_rl.studies.study import run_study
 
 TINY_OPTIONS = """
 [options]
@@ -399,7 +400,7 @@ def test_reuse_copies_finished_cells_with_the_same_settings_only(tiny_study, tmp
     never trained again); one with other settings is not; a missing reuse folder is an error."""
     src, _ = tiny_study
     records = tmp_path / "records"
-    from imap_rl.studies.study import copy_records
+    from imap_rl.studies.records import copy_records
 
     copy_records([src / "study"], records / "runs")
     (tmp_path / "s").mkdir()
@@ -439,7 +440,7 @@ def test_a_record_keeps_its_metrics_thinned_and_compressed_and_reads_them_back(t
     import gzip
 
     from imap_rl.rundir import RunDir
-    from imap_rl.studies.study import copy_records
+    from imap_rl.studies.records import copy_records
 
     src, _ = tiny_study
     first, again = tmp_path / "a", tmp_path / "b"
@@ -477,7 +478,7 @@ def test_an_unfinished_cell_moves_to_another_machine_and_resumes_there(tiny_stud
     and ends with the numbers of the cell that was never stopped."""
     from imap_rl.algo.config import AttackConfig
     from imap_rl.attack import attack
-    from imap_rl.studies.study import copy_records
+    from imap_rl.studies.records import copy_records
 
     study_tmp, spec = tiny_study
     cell = next(c for c in spec.cells() if c.config.method == "pc" and c.config.seed == 1)

@@ -155,7 +155,7 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from imap_rl.envs.victims.training import TrainVictimConfig, make_sb3_model, make_training_env, warm_start
+    from imap_rl.victim_training import TrainVictimConfig, make_sb3_model, make_training_env, warm_start
 
     small = ["--algo", "sac", "--net", "32,16", "--eval-episodes", "2"]
     assert run("train-victim", "--task", "sparse-hopper", "--steps", "300", *small, "--name", "a").exit_code == 0
@@ -232,8 +232,8 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
 def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry):
     """SAC's replay buffer is sized to the first run's --steps: a resume asking for more than it holds is refused
     (the checkpoint kept), one within it finishes."""
-    from imap_rl.envs.victims.training import TrainVictimConfig, train_victim
     from imap_rl.errors import ImapError
+    from imap_rl.victim_training import TrainVictimConfig, train_victim
 
     class Stop(Exception):
         pass
@@ -259,7 +259,7 @@ def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry)
 def test_a_checkpoint_older_than_a_setting_resumes_with_its_default():
     from dataclasses import asdict
 
-    from imap_rl.envs.victims.training import TrainVictimConfig, _settings
+    from imap_rl.victim_training import TrainVictimConfig, _settings
 
     cfg = asdict(TrainVictimConfig(task="ant-waypoints", algo="sac"))
     older = {k: v for k, v in cfg.items() if k not in ("ent_coef", "tau")}

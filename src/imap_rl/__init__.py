@@ -16,7 +16,7 @@ _API = {
     "Victim": "envs.victims",
     "load_victim": "envs.victims",
     "Task": "envs.tasks",
-    "StudySpec": "studies.study",
+    "StudySpec": "studies.spec",
     "run_study": "studies.study",
     "report": "studies.report",
 }

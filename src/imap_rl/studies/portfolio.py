@@ -101,7 +101,8 @@ def attack_portfolio(
     """Run ``attacks`` (default: the task's portfolio) on ``cfg``'s task and victim with ``cfg.steps`` steps in
     all, split equally; ``cfg.method`` and ``cfg.schedule`` are ignored. Task and victim must be names."""
     from ..envs.tasks import score_of
-    from .study import Grid, StudySpec, run_study
+    from .spec import Grid, StudySpec
+    from .study import run_study
 
     chosen = check_portfolio(cfg, attacks)
     share = cfg.steps // len(chosen)
