@@ -78,6 +78,15 @@ def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
         raise ImapError(f"{what} {path}: {parent} is not a writable folder")
 
 
+def refuse_symlink(path: Path, what: str) -> None:
+    """An ImapError if ``path`` is a symbolic link: nothing in a run directory, a registry or a record is read
+    or written through one (a link planted there could make a copy take, or a write overwrite, another file)."""
+    if Path(path).is_symlink():
+        from .errors import ImapError
+
+        raise ImapError(f"{what} {path} is a symbolic link; refusing to follow it (replace it with the file itself)")
+
+
 @contextmanager
 def exclusive_lock(path: Path, what: str) -> Iterator[None]:
     """Hold ``path`` (a lock file) for this process: a second process fails at once with an ImapError naming
@@ -88,7 +97,11 @@ def exclusive_lock(path: Path, what: str) -> Iterator[None]:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    refuse_symlink(path, "the lock file")
+    try:  # O_NOFOLLOW: a link planted between the check and the open is refused too
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        raise ImapError(f"cannot open the lock file {path}: {exc.strerror}") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -15,6 +15,7 @@ from .bonuses import METHODS, SCORED_STATES, BonusConfig
 from .bonuses.knn import LISTS as PC_LISTS
 from .ppo import PPOConfig
 from .schedules import SCHEDULES
+from .settings import IMAP_ONLY, setting
 
 #: How a run records a task or victim that was given as a Python object (not resumable by name).
 OBJECT = "object:"
@@ -22,45 +23,47 @@ OBJECT = "object:"
 
 @dataclass
 class AttackConfig:
-    """Everything that defines an attack run (the CLI's defaults come from here)."""
+    """Everything that defines an attack run (the CLI's defaults come from here). What each setting is to a
+    run (it names the cell, the table, timing only, or the attack; which methods read it) is declared with it
+    (:mod:`.settings`)."""
 
-    task: str | Task = "hopper"
+    task: str | Task = setting("hopper", role="cell")
     """Task, a name of the task registry: {tasks} (imap-rl tasks lists them with their sizes, ε and victims;
     library calls: also a :class:`~imap_rl.envs.tasks.Task`, e.g. ``Task.from_env`` over a Gymnasium env factory)."""
-    victim: str | Victim | None = None
+    victim: str | Victim | None = setting(None, role="cell")
     """Victim spec (see `imap-rl evaluate --help`); default: the task's (hopper: builtin:hopper; library calls:
     also a :class:`~imap_rl.envs.victims.Victim` object)."""
-    method: str = "pc"
+    method: str = setting("pc", role="cell")
     """sa-rl (no bonus; ap-marl in games) or an IMAP regulariser: sc, pc, r, d; on the command line also auto (a short
     portfolio sharing --steps: IMAP-PC and IMAP-R, games IMAP-PC+BR and AP-MARL; the strongest is reported)."""
-    schedule: str = "const"
+    schedule: str = setting("const", role="cell")
     """Temperature schedule of the intrinsic stream: const, linear, exp, br."""
-    advantage_units: str = "raw"
+    advantage_units: str = setting("raw", methods=IMAP_ONLY)
     """How the two streams' advantages are put on one scale before ``A_ex + τ·A_in``: ``raw`` (the
     authors' code: both in raw reward units, so the intrinsic reward's size sets its weight) or
     ``per-stream`` (each stream divided by its own return std first, so τ = 1 weighs the streams
     equally whatever their sizes; this project's rule before docs/imap-as-implemented.md)."""
-    threat: str = "observation"
+    threat: str = setting("observation", role="group")
     """observation (perturb the victim's input) or action (perturb its output). Games have one
     threat, the opponent (the adversary plays the other agent): threat, eps, norm, white_box and
     sim_backend keep their defaults there."""
-    eps: float | None = None
+    eps: float | None = setting(None, role="group")
     """Perturbation radius (default: the task's ε)."""
-    norm: str = "linf"
+    norm: str = setting("linf", role="group")
     """Perturbation ball: linf or l2."""
     white_box: bool = False
     """Use the negated victim reward as the adversary's reward (NOT black-box; for comparison only)."""
-    steps: int = 500_000
+    steps: int = setting(500_000, role="cell")
     """Adversary environment steps (the paper uses 5M)."""
     envs: int = 64
     """Parallel environments."""
     steps_per_update: int = 8192
     """Transitions collected per PPO update (a multiple of envs)."""
-    seed: int = 0
+    seed: int = setting(0, role="cell")
     """Seed of networks, sampling and environment resets."""
-    eta: float = 10.0
+    eta: float = setting(10.0, methods=IMAP_ONLY, schedules=("br",))
     """BR step size η."""
-    br_objective: str = "auto"
+    br_objective: str = setting("auto", methods=IMAP_ONLY, schedules=("br",))
     """J_k that BR asks to improve by 20 % per update (docs/design.md, "Temperature schedules"): ``success``, the
     adversary's success rate over the episodes that ended in the batch, with the target capped at 1
     (success tasks; a game's adversary succeeds when it wins, a sparse task's when the victim misses
@@ -68,28 +71,28 @@ class AttackConfig:
     success in games and sparse tasks, per-step elsewhere."""
     eval_episodes: int = 100
     """Deterministic episodes of the final evaluation."""
-    eval_envs: int = 16
+    eval_envs: int = setting(16, role="timing")
     """Environments of the final evaluation."""
-    checkpoint_every: int = 5
+    checkpoint_every: int = setting(5, role="timing")
     """Updates between resumable checkpoints."""
-    snapshot_every: int = 25
+    snapshot_every: int = setting(25, role="timing")
     """Updates between kept adversary snapshots (0: none)."""
-    torch_threads: int = 1
+    torch_threads: int = setting(1, role="timing")
     """Torch intra-op threads (1 is fastest for 64x64 networks on CPU)."""
-    workers: int = 1
+    workers: int = setting(1, role="timing")
     """Processes that step the environments and the victim during training (2 uses both cores)."""
-    sim_threads: int = 2
+    sim_threads: int = setting(2, role="timing")
     """Threads running MuJoCo's steps inside each process (single-agent tasks and games; results
     unchanged; on this 2-core machine 2 threads gave −1 … +17 % steps/s on Hopper/Ant and 1.8× on
     the games' collection, docs/performance.md)."""
-    sim_backend: str = "direct"
+    sim_backend: str = setting("direct", role="timing")
     """Simulation of the single-agent tasks: direct (our vectorised stepping of the same MuJoCo
     models, identical dynamics and results, faster) or gymnasium (each environment's env.step)."""
-    critic_process: bool = True
+    critic_process: bool = setting(True, role="timing")
     """Fit the two critics in a second process while the policy's PPO epochs run (same results;
     the update's larger part moves to the second core, docs/performance.md)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
-    bonus: BonusConfig = field(default_factory=BonusConfig)
+    bonus: BonusConfig = setting(default_factory=BonusConfig, methods=IMAP_ONLY)
 
     @property
     def updates(self) -> int:

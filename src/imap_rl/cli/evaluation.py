@@ -44,7 +44,6 @@ def evaluate(
     """Victim return with no attack and under random ε-noise, over seeded episodes (and under a trained adversary)."""
     from ..envs.tasks import resolve_task
     from ..evaluate import ATTACKS, GAME_ATTACKS
-    from ..evaluate import evaluate as run
 
     if zoo_dir is not None:
         import os
@@ -68,16 +67,26 @@ def evaluate(
         )
     task = options["task"]
     attacks = tuple(attack) if attack else (GAME_ATTACKS if resolve_task(task).is_game else ATTACKS)
-    cfg = build_config(EvaluateConfig, {**options, "attacks": attacks, "deterministic": not stochastic})
+    _run_evaluation(build_config(EvaluateConfig, {**options, "attacks": attacks, "deterministic": not stochastic}), out)
+
+
+def _run_evaluation(cfg: EvaluateConfig, out: Path | None) -> None:
+    """Evaluate ``cfg`` (checked first, and the output's folder too), print its table and write its JSON."""
+    from ..evaluate import evaluate as run
+
     cfg.validate()
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    path = out or Path("runs") / "eval" / f"{stamp}-{slug(task)}-{slug(cfg.victim or 'default')}.json"
+    released = "-released" if cfg.adversary else ""
+    path = out or Path("runs") / "eval" / f"{stamp}-{slug(cfg.task)}-{slug(cfg.victim or 'default')}{released}.json"
     check_writable(path, "--out")
     with _progress() as bar:
-        result = run(cfg, _episode_bars(bar, f"{task} · {cfg.victim or 'default victim'}"))
+        result = run(cfg, _episode_bars(bar, f"{cfg.task} · {cfg.victim or 'default victim'}"))
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     ball = f" · ε={result['config']['eps']} ({cfg.norm})" if result["config"]["eps"] is not None else ""
-    console.print(_results_table(f"{result['config']['task']} · {result['victim']}{ball}", result["results"], clean))
+    title = f"{result['config']['task']} · {result['victim']}{ball}" + (
+        f" · adversary: {cfg.adversary}" if released else ""
+    )
+    console.print(_results_table(title, result["results"], clean))
     _write(path, result)
 
 
@@ -97,7 +106,6 @@ def _evaluate_released(
     """A released ATLA attacker as the attack named adversary, beside the task's baselines."""
     from ..envs.victims.released import released_target
     from ..evaluate import ATTACKS
-    from ..evaluate import evaluate as run
 
     target = released_target(spec)
     if target is not None:
@@ -107,19 +115,8 @@ def _evaluate_released(
         if not _given(ctx, "victim"):
             options["victim"] = victim
     attacks = tuple(attack) if attack else (*ATTACKS, "adversary")
-    cfg = build_config(
-        EvaluateConfig, {**options, "attacks": attacks, "deterministic": not stochastic, "adversary": spec}
-    )
-    cfg.validate()
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    path = out or Path("runs") / "eval" / f"{stamp}-{slug(cfg.task)}-{slug(cfg.victim or 'default')}-released.json"
-    check_writable(path, "--out")
-    with _progress() as bar:
-        result = run(cfg, _episode_bars(bar, f"{cfg.task} · {cfg.victim or 'default victim'}"))
-    clean = result["results"].get("none", {}).get("summary", {}).get("mean")
-    title = f"{cfg.task} · {result['victim']} · ε={result['config']['eps']} ({cfg.norm}) · adversary: {spec}"
-    console.print(_results_table(title, result["results"], clean))
-    _write(path, result)
+    options = {**options, "attacks": attacks, "deterministic": not stochastic, "adversary": spec}
+    _run_evaluation(build_config(EvaluateConfig, options), out)
 
 
 def _evaluate_adversary(

@@ -9,7 +9,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import ImapError
-from ..io import atomic_write_bytes
+from ..io import atomic_write_bytes, refuse_symlink
 from ..rundir import METRICS_GZ, compressed_metrics
 from .spec import Cell
 
@@ -36,6 +36,7 @@ def _is_copy_of(candidate: Path, cell: Cell, files: tuple[str, ...], finished: b
 
     if not all((candidate / f).is_file() if not finished else _has(candidate, f) for f in files):
         return False
+    _no_links(candidate, files)  # a reused record is copied into the study: never a link's target
     if not finished and (candidate / "evaluation.json").exists():
         return False
     try:
@@ -68,6 +69,14 @@ RECORD_FILES = ("config.json", "metrics.csv", "evaluation.json", "adversary.pt")
 RESUME_FILES = ("config.json", "metrics.csv", "checkpoint.pt", "checkpoint.json")
 
 
+def _no_links(run: Path, files: tuple[str, ...]) -> None:
+    """An ImapError if the run directory or one of its ``files`` is a symbolic link (a record copies files into a
+    folder meant to be committed: never the target of a link)."""
+    refuse_symlink(run, "run directory")
+    for name in (*files, METRICS_GZ):
+        refuse_symlink(run / name, "record file")
+
+
 def _has(run: Path, name: str) -> bool:
     """``run`` holds file ``name`` (the metrics as a run writes them or as a record keeps them)."""
     return (run / name).is_file() or name == "metrics.csv" and (run / METRICS_GZ).is_file()
@@ -88,6 +97,8 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
     if Path(dest).exists() and not Path(dest).is_dir():
         raise ImapError(f"--out {dest} is a file, not a folder")
     runs, open_runs = find_runs(sources)
+    for run in runs:  # every source checked before anything is written
+        _no_links(run.path, RECORD_FILES)
     written = []
     for run in runs:
         target = Path(dest) / run.path.name
@@ -96,6 +107,7 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
         missing = [f for f in RECORD_FILES if not _has(run.path, f)]
         if missing:
             raise ImapError(f"{run.path} lacks {', '.join(missing)}; not a finished run")
+        _no_links(run.path, RECORD_FILES)
         for name in RECORD_FILES:
             if name == "metrics.csv":
                 atomic_write_bytes(target / METRICS_GZ, compressed_metrics(run.path))
@@ -118,6 +130,7 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
         target = Path(dest) / path.name
         if not all((path / f).is_file() for f in RESUME_FILES) or (target / "evaluation.json").exists():
             continue
+        _no_links(path, RESUME_FILES)
         if update(target) >= update(path):
             continue
         for name in RESUME_FILES:  # checkpoint.json last: a copy counts once it is there

@@ -67,11 +67,12 @@ _TASK_SPELLINGS = {"walker": "walker2d", "half_cheetah": "halfcheetah", "cheetah
 _FILE_TASK = {"walker2d": "walker"}
 
 
-def victim_aliases() -> dict[str, str]:
-    """``METHOD/task`` -> manifest path, for every robust-zoo victim in the manifest."""
+def _aliases(attackers: bool) -> dict[str, str]:
     known = {e.path for e in entries()}
     out = {}
     for method, (folder, pattern, special) in _ROBUST.items():
+        if attackers:  # the ATLA release keeps each victim's attacker as attackers/<folder>/attack-<...>
+            folder, pattern = f"attackers/{folder}", pattern.replace("model-", "attack-", 1)
         for task in ("hopper", "walker2d", "halfcheetah", "ant"):
             t = special.get(task, _FILE_TASK.get(task, task))
             path = f"mujoco_robust/{folder}/{pattern.format(t=t)}"
@@ -80,18 +81,15 @@ def victim_aliases() -> dict[str, str]:
     return out
 
 
+def victim_aliases() -> dict[str, str]:
+    """``METHOD/task`` -> manifest path, for every robust-zoo victim in the manifest."""
+    return _aliases(attackers=False)
+
+
 def attacker_aliases() -> dict[str, str]:
     """``METHOD/task`` -> manifest path of the released learned attacker (``attack-*.model`` of the ATLA release)
     trained against that zoo victim, for every one in the manifest."""
-    known = {e.path for e in entries()}
-    out = {}
-    for method, (folder, pattern, special) in _ROBUST.items():
-        for task in ("hopper", "walker2d", "halfcheetah", "ant"):
-            t = special.get(task, _FILE_TASK.get(task, task))
-            path = f"mujoco_robust/attackers/{folder}/{pattern.replace('model-', 'attack-', 1).format(t=t)}"
-            if path in known:
-                out[f"{method}/{task}"] = path
-    return out
+    return _aliases(attackers=True)
 
 
 def canonical_alias(name: str) -> str:

@@ -159,30 +159,6 @@ def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
     return finished, unfinished
 
 
-#: Settings that name a table's group, row or column, or that change timing only (the same results).
-_NOT_A_VARIANT = {
-    "task",
-    "victim",
-    "method",
-    "schedule",
-    "steps",
-    "seed",
-    "eps",
-    "norm",
-    "threat",
-    "workers",
-    "sim_threads",
-    "sim_backend",
-    "critic_process",
-    "torch_threads",
-    "checkpoint_every",
-    "snapshot_every",
-    "eval_envs",
-    "bonus.pc_background",
-    "bonus.pc_lists",
-}
-
-
 def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in config.items():
@@ -206,26 +182,27 @@ def label_variants(runs: list[Run]) -> None:
         except (TypeError, ValueError):
             flat = _flat(r.config)
         flats.append({k: v for k, v in flat.items() if k not in _irrelevant(flat)})
-    keys = sorted({k for f in flats for k in f} - _NOT_A_VARIANT)
+    keys = sorted({k for f in flats for k in f} - _not_a_variant())
     varying = [k for k in keys if len({repr(f[k]) for f in flats if k in f}) > 1]
     for r, f in zip(runs, flats):
         r.variant = ", ".join(f"{k.split('.')[-1]}={f[k]}" for k in varying if k in f)
 
 
+def _not_a_variant() -> set[str]:
+    """Settings that name a table's group, row or column, or that change timing only (the same results)."""
+    from ...algo.config import AttackConfig
+    from ...algo.settings import settings_of
+
+    return {k for k, s in settings_of(AttackConfig).items() if s.role != "identity"}
+
+
 def _irrelevant(flat: dict[str, Any]) -> set[str]:
     """Settings a run's method and schedule never read (SA-RL has no intrinsic stream, …)."""
-    out: set[str] = set()
-    if flat.get("method") in ("sa-rl", "ap-marl"):
-        out |= {k for k in flat if k.startswith("bonus.")} | {"advantage_units", "eta", "br_objective"}
-    if flat.get("schedule") != "br":
-        out |= {"eta", "br_objective"}
-    if flat.get("method") not in ("sc", "pc"):
-        out |= {"bonus.scored_state", "bonus.k", "bonus.xi"}
-    if flat.get("method") != "sc":
-        out.add("bonus.sc_recent")
-    if flat.get("method") != "pc":
-        out.add("bonus.pc_capacity")
-    return out
+    from ...algo.config import AttackConfig
+    from ...algo.settings import settings_of
+
+    method, schedule = flat.get("method"), flat.get("schedule")
+    return {k for k, s in settings_of(AttackConfig).items() if not s.read_by(str(method), str(schedule))}
 
 
 def _metric(group: tuple[Any, ...]) -> str:
