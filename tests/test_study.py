@@ -515,7 +515,9 @@ def test_the_committed_study_specs_expand(name):
         victims = {c.config.victim for c in cells}
         assert len(victims) == 22 and len({c.config.victim for c in cells if c.config.steps == 2_000_000}) == 22
         grid = [c for c in cells if c.config.seed in (0, 1) and "+br" not in c.name]
-        assert len(grid) == 22 * 5 * 2 and sum("+br" in c.name for c in cells) == 28
+        ten = ("RADIAL", "WocaR-PPO", "ATLA-LSTM-SAPPO")
+        first = [c for c in cells if not str(c.config.victim).startswith(tuple(f"zoo:{m}/" for m in ten))]
+        assert len(grid) == 22 * 5 * 2 and len(first) == 168 and sum("+br" in c.name for c in first) == 28
 
 
 def _dir(victim: str) -> str:
