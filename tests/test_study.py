@@ -534,7 +534,13 @@ def test_every_follow_up_the_report_lists_for_the_committed_dense_zoo_records_is
     runs, _ = find_runs([root / "dense-zoo"])
     items = follow_ups(build_rows(runs), runs)
     rows_with_br = {(c.config.task, c.config.victim) for c in cells if "+br-" in c.name}
-    assert len(rows_with_br) == 12  # every row of the grid has its strongest regulariser with BR
+    done = {(r.config["task"], r.config["victim"], r.config["method"], r.config["seed"]) for r in runs}
+    complete = {
+        (t, v)
+        for t, v, _, _ in done
+        if all((t, v, m, s) in done for m in ("sa-rl", "sc", "pc", "r", "d") for s in (0, 1))
+    }
+    assert len(complete) >= 13 and complete <= rows_with_br  # every finished row has its strongest with BR
     for it in items:
         victim = _dir(it["victim"])
         wanted = [f"{it['br']}-2M-s{s}" for s in (0, 1) if it["br"]]
