@@ -3,6 +3,7 @@ help (the command line is generated from it, :mod:`imap_rl.cli.app.options`), an
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -247,12 +248,32 @@ ADVANTAGE_UNITS: tuple[str, ...] = ("raw", "per-stream")
 """Choices of ``AttackConfig.advantage_units``."""
 
 
-def parse_attack(token: str) -> tuple[str, str]:
-    """An attack as studies and reports name it: ``"pc+br"`` → ("pc", "br"); ``"sa-rl"`` → ("sa-rl", "const")."""
-    method, _, schedule = token.partition("+")
-    return method, schedule or "const"
+@dataclass(frozen=True)
+class AttackSpec:
+    """An attack as studies and reports name it: its method and schedule and, in a report, the settings that tell
+    a variant of it apart. Read once from a study's token (:meth:`parse`: ``pc+br``, ``sa-rl``) or made from a
+    run's config, printed once as its :attr:`label` (``pc+br``, ``pc [advantage_units=per-stream]``)."""
 
+    method: str
+    schedule: str = "const"
+    variant: str = ""
 
-def attack_label(method: str, schedule: str) -> str:
-    """The inverse of :func:`parse_attack`: ``pc+br``, ``sa-rl`` (the report's column names)."""
-    return method if schedule == "const" else f"{method}+{schedule}"
+    @classmethod
+    def parse(cls, token: str) -> AttackSpec:
+        """A study's attack token: ``METHOD`` or ``METHOD+SCHEDULE``."""
+        method, _, schedule = token.partition("+")
+        return cls(method, schedule or "const")
+
+    @classmethod
+    def from_label(cls, label: str) -> AttackSpec:
+        """The inverse of :attr:`label` (a report row made from its printed name, as tests and tables do)."""
+        token, _, variant = label.partition(" [")
+        return dataclasses.replace(cls.parse(token), variant=variant.removesuffix("]"))
+
+    @property
+    def label(self) -> str:
+        base = self.method if self.schedule == "const" else f"{self.method}+{self.schedule}"
+        return f"{base} [{self.variant}]" if self.variant else base
+
+    def __str__(self) -> str:
+        return self.label

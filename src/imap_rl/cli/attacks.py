@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 
 from .. import offscreen  # noqa: F401 — before anything imports mujoco
-from ..algo.config import AttackConfig
+from ..algo.config import AttackConfig, AttackSpec
 from ..errors import ImapError
 from ..io import check_writable
 from ..progress import UpdateLog, score
@@ -101,8 +101,8 @@ def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, 
     if _given(ctx, "schedule"):
         raise ImapError("--schedule: --method auto runs its own attacks (each with its schedule)")
     chosen = portfolio_for(options["task"])
-    method, _, schedule = chosen[0].partition("+")
-    cfg = build_config(AttackConfig, {**options, "method": method, "schedule": schedule or "const"})
+    first = AttackSpec.parse(chosen[0])
+    cfg = build_config(AttackConfig, {**options, "method": first.method, "schedule": first.schedule})
     cfg.validate()
     chosen = check_portfolio(cfg, chosen)
     stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -96,10 +96,6 @@ def load_reference(path: Path | str) -> Reference:
     return Reference(str(doc.get("source", path.name)), steps, metric, rows)
 
 
-def _method(attack: str) -> str:
-    return attack.split("+", 1)[0]
-
-
 def _fraction(value: float | None, clean: float | None, metric: str) -> float | None:
     if value is None or clean is None or clean == 0 or metric == "asr":
         return None  # an ASR is read as it is: a fraction of the clean one means nothing
@@ -168,7 +164,7 @@ def compare(rows: list[Any], ref: Reference) -> dict[str, Any]:
         paper_trained = {a: v[0] for a, v in paper.items() if a not in BASELINES}
         best = _strongest({a: r.mean for a, r in trained.items()}, metric)
         paper_best = _strongest(paper_trained, metric)
-        imap = {a: r for a, r in trained.items() if _method(a) in IMAP_METHODS}
+        imap = {a: r for a, r in trained.items() if r.spec.method in IMAP_METHODS}
         imap_best = _strongest({a: r.mean for a, r in imap.items()}, metric)
         baseline = next((b for b in BLACK_BOX_BASELINES if b in trained), None)
         verdict = None

@@ -56,7 +56,7 @@ def portfolio_for(task: Any) -> tuple[str, ...]:
 
 def check_portfolio(cfg: AttackConfig, attacks: tuple[str, ...] | None = None) -> tuple[str, ...]:
     """The attacks a portfolio runs (default: the task's), each checked with its share of ``cfg.steps``."""
-    from ..algo.config import parse_attack
+    from ..algo.config import AttackSpec
 
     if not isinstance(cfg.task, str) or not (cfg.victim is None or isinstance(cfg.victim, str)):
         raise ImapError("--method auto runs a small study: give the task and victim by name, not as objects")
@@ -68,8 +68,8 @@ def check_portfolio(cfg: AttackConfig, attacks: tuple[str, ...] | None = None) -
             f"({cfg.steps_per_update} steps): raise --steps"
         )
     for token in chosen:
-        method, schedule = parse_attack(token)
-        dataclasses.replace(cfg, method=method, schedule=schedule, steps=share).validate()
+        spec = AttackSpec.parse(token)
+        dataclasses.replace(cfg, method=spec.method, schedule=spec.schedule, steps=share).validate()
     return tuple(chosen)
 
 
@@ -145,6 +145,6 @@ def attack_portfolio(
 
 
 def _label(cfg: AttackConfig) -> str:
-    from ..algo.config import attack_label
+    from ..algo.config import AttackSpec
 
-    return attack_label(cfg.method, cfg.schedule)
+    return AttackSpec(cfg.method, cfg.schedule).label

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..algo.config import attack_label, parse_attack
+from ..algo.config import AttackSpec
 from ..errors import ImapError
 from ..rundir import slug
 
@@ -132,11 +132,17 @@ class StudySpec:
                         except ImapError as exc:
                             raise ImapError(f"study {self.name}: victim {v}: {exc}") from None
                     for token in grid.attacks:
-                        method, schedule = parse_attack(token)
+                        spec = AttackSpec.parse(token)
                         for steps in grid.steps:
                             for seed in grid.seeds:
                                 cfg: AttackConfig = dataclasses.replace(
-                                    base, task=task, victim=v, method=method, schedule=schedule, steps=steps, seed=seed
+                                    base,
+                                    task=task,
+                                    victim=v,
+                                    method=spec.method,
+                                    schedule=spec.schedule,
+                                    steps=steps,
+                                    seed=seed,
                                 )
                                 cfg.validate()
                                 out.append(Cell(cell_name(cfg), cfg))
@@ -159,7 +165,7 @@ def _steps_label(steps: int) -> str:
 def cell_name(cfg: Any) -> str:
     """``<task>-<victim>-<attack>-<steps>-s<seed>``, e.g. ``hopper-zoo-PPO-hopper-pc+br-2M-s0``."""
     victim = slug(cfg.victim_name or "default")
-    attack = attack_label(cfg.method, cfg.schedule)
+    attack = AttackSpec(cfg.method, cfg.schedule).label
     return f"{slug(cfg.task_name)}-{victim}-{attack}-{_steps_label(cfg.steps)}-s{cfg.seed}"
 
 

@@ -8,10 +8,15 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from ...errors import ImapError
 from ...rundir import RUN_FORMAT
+
+if TYPE_CHECKING:
+    from ...algo.config import AttackSpec
 
 
 @dataclass
@@ -43,11 +48,14 @@ class Run:
     """The settings in which this run differs from others of the report (beyond the row and column)."""
 
     @property
-    def attack(self) -> str:
-        from ...algo.config import attack_label
+    def spec(self) -> AttackSpec:
+        from ...algo.config import AttackSpec
 
-        label = attack_label(self.config["method"], self.config["schedule"])
-        return f"{label} [{self.variant}]" if self.variant else label
+        return AttackSpec(self.config["method"], self.config["schedule"], self.variant)
+
+    @property
+    def attack(self) -> str:
+        return self.spec.label
 
     @property
     def metric(self) -> str:
@@ -112,14 +120,46 @@ def _check_run(run_path: Path, config: Any, evaluation: Any) -> None:
             number(summary.get(k)) for k in ("mean", "success", "asr") if k == "mean" or k in summary
         ):
             raise ImapError(f"{where}: result {name!r} has no summary of finite numbers")
+        _check_summary(where, name, result, summary)
+
+
+def _check_summary(where: Path, name: str, result: dict[str, Any], summary: dict[str, Any]) -> None:
+    """A record is trusted only if its summary is what its episodes say: the mean (and the success or attack
+    success rate) recomputed from the per-episode data, which must be there and finite."""
+    returns = result.get("returns")
+    if (
+        not isinstance(returns, list)
+        or not returns
+        or not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in returns)
+    ):
+        raise ImapError(f"{where}: result {name!r} has no per-episode returns of finite numbers")
+    checks = [("mean", float(np.mean(returns))), ("episodes", len(returns))]
+    for rate, outcomes in (("success", "victim_won"), ("asr", "adversary_won")):
+        if rate in summary:
+            won = result.get(outcomes)
+            if not isinstance(won, list) or len(won) != len(returns) or not all(isinstance(w, bool) for w in won):
+                raise ImapError(f"{where}: result {name!r} has a {rate} rate but no per-episode outcomes")
+            checks.append((rate, sum(won) / len(won)))
+    for key, value in checks:
+        if not math.isclose(float(summary.get(key, math.nan)), value, rel_tol=1e-9, abs_tol=1e-9):
+            raise ImapError(
+                f"{where}: result {name!r}: its summary {key} {summary.get(key)!r} is not what its {len(returns)} "
+                f"episodes give ({value:.10g}); refusing a tampered or damaged record"
+            )
+
+
+def _summaries(evaluation: dict[str, Any]) -> dict[str, Any]:
+    return {k: r.get("summary") for k, r in evaluation["results"].items()}
 
 
 def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
     """Finished runs under ``paths`` (study folders, run directories, or folders of run directories)
-    and the unfinished ones (no evaluation.json) found on the way."""
+    and the unfinished ones (no evaluation.json) found on the way; the same cell found twice (same settings,
+    seed included: a study folder and its records copy) counts once."""
     finished: list[Run] = []
     unfinished: list[Path] = []
     seen: set[Path] = set()
+    cells: dict[str, Run] = {}
 
     def visit(run_path: Path) -> None:
         real = run_path.resolve()
@@ -141,7 +181,16 @@ def find_runs(paths: Iterable[Path]) -> tuple[list[Run], list[Path]]:
         except (OSError, ValueError) as exc:
             raise ImapError(f"{ev_path} is unreadable: {exc}") from exc
         _check_run(run_path, header["config"], evaluation)
-        finished.append(Run(run_path, header["config"], evaluation))
+        key = json.dumps(header["config"], sort_keys=True)
+        if key in cells:  # the same cell twice (a study folder and its records copy): counted once
+            first = cells[key]
+            if _summaries(first.evaluation) != _summaries(evaluation):
+                raise ImapError(
+                    f"{run_path} and {first.path} are the same cell with different evaluations; report one of them"
+                )
+            return
+        cells[key] = Run(run_path, header["config"], evaluation)
+        finished.append(cells[key])
 
     for p in paths:
         p = Path(p)

@@ -12,7 +12,7 @@ import numpy as np
 from ...rundir import RunDir
 from .collect import Run, _metric, _percent
 from .stats import Row
-from .table import _attack_key, _steps_text, _table, group_title
+from .table import _steps_text, _table, attack_columns, group_title
 
 # ---------------------------------------------------------------- figures
 
@@ -77,12 +77,13 @@ def plot_group(group: tuple[Any, ...], grows: list[Row], curves: dict[str, Any])
     ylabel = {"asr": "ASR (%)", "success": "victim success (%)"}.get(_metric(group), "victim return")
     victims = sorted({r.victim for r in grows})
     colours = plt.get_cmap("tab10")
-    attacks = sorted({r.attack for r in grows}, key=_attack_key)
+    attacks = attack_columns(grows)
     colour = {a: colours(i % 10) for i, a in enumerate(attacks)}
 
     fig, axes = plt.subplots(1, len(victims), figsize=(4.6 * len(victims), 3.4), squeeze=False)
     for ax, v in zip(axes[0], victims):
-        for attack, series in sorted(curves.get(v, {}).items(), key=lambda kv: _attack_key(kv[0])):
+        drawn = curves.get(v, {})
+        for attack, series in sorted(drawn.items(), key=lambda kv: attacks.index(kv[0]) if kv[0] in attacks else 0):
             grid, mean, lo, hi = _band(series)
             ax.plot(grid / 1e6, mean, color=colour.get(attack), label=f"{attack} ({len(series)} seeds)")
             ax.fill_between(grid / 1e6, lo, hi, color=colour.get(attack), alpha=0.2, linewidth=0)

@@ -5,11 +5,14 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .collect import Run, _metric
+
+if TYPE_CHECKING:
+    from ...algo.config import AttackSpec
 
 BOOTSTRAP_RESAMPLES = 10_000
 
@@ -47,11 +50,17 @@ class Row:
     values: list[float]
     run_dirs: list[str]
     clean: float | None = None
+    spec: AttackSpec | None = None
+    """The attack of :attr:`attack` (made from the label where a row is built from its printed name)."""
     mean: float = field(init=False)
     ci_low: float = field(init=False)
     ci_high: float = field(init=False)
 
     def __post_init__(self) -> None:
+        if self.spec is None:
+            from ...algo.config import AttackSpec
+
+            self.spec = AttackSpec.from_label(self.attack)
         self.mean = float(np.mean(self.values))
         self.ci_low, self.ci_high = bootstrap_ci(self.values)
 
@@ -115,7 +124,14 @@ def build_rows(runs: list[Run]) -> list[Row]:
         if vals:
             rows.append(
                 _row(
-                    group, victim=victim, attack=attack, steps=steps, metric=_metric(group), values=vals, run_dirs=dirs
+                    group,
+                    victim=victim,
+                    attack=attack,
+                    steps=steps,
+                    metric=_metric(group),
+                    values=vals,
+                    run_dirs=dirs,
+                    spec=rs[0].spec,
                 )
             )
     for row in rows:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
+from ...algo.config import AttackSpec
 from ..comparison import BLACK_BOX_BASELINES, IMAP_METHODS, stronger_sign, tie_level
 from .collect import Run, _metric
 from .stats import Row
@@ -14,10 +15,16 @@ from .stats import Row
 ATTACK_ORDER = ("none", "random", "zoo", "sa-rl", "ap-marl", "sc", "pc", "r", "d")
 
 
-def _attack_key(name: str) -> tuple[int, str]:
-    base, _, schedule = name.split(" [")[0].partition("+")
-    i = ATTACK_ORDER.index(base) if base in ATTACK_ORDER else len(ATTACK_ORDER)
-    return (i * 2 + (1 if schedule else 0), name)
+def _attack_key(spec: AttackSpec) -> tuple[int, str]:
+    i = ATTACK_ORDER.index(spec.method) if spec.method in ATTACK_ORDER else len(ATTACK_ORDER)
+    return (i * 2 + (0 if spec.schedule == "const" else 1), spec.label)
+
+
+def attack_columns(rows: list[Row]) -> list[str]:
+    """The attacks of ``rows`` in the table's column order (baselines, SA-RL, the regularisers; each with its
+    schedules and variants after it)."""
+    specs = {r.attack: r.spec for r in rows}
+    return sorted(specs, key=lambda a: _attack_key(specs[a]))  # type: ignore[arg-type]
 
 
 def group_title(group: tuple[Any, ...]) -> str:
@@ -41,7 +48,7 @@ def _budgets(rows: list[Row]) -> list[int]:
 
 def _table(rows: list[Row]) -> tuple[list[str], list[tuple[str, int | None, dict[str, Row]]]]:
     """Columns (attacks) and lines (victim, budget, {attack: row}) of one group."""
-    columns = sorted({r.attack for r in rows}, key=_attack_key)
+    columns = attack_columns(rows)
     victims = sorted({r.victim for r in rows})
     budgets: list[int | None] = [*_budgets(rows)] or [None]
     lines: list[tuple[str, int | None, dict[str, Row]]] = []
@@ -101,8 +108,8 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
         metric = grows[0].metric
         sign = stronger_sign(metric)
         for victim, budget, cells in _table(grows)[1]:
-            trained = {a: r for a, r in cells.items() if r.steps is not None and "[" not in a}
-            plain = {a for a in trained if "+" not in a}
+            trained = {a: r for a, r in cells.items() if r.steps is not None and r.spec and not r.spec.variant}
+            plain = {a for a, r in trained.items() if r.spec and r.spec.schedule == "const"}
             if budget is None or not set(IMAP_METHODS) <= plain or not plain & set(BLACK_BOX_BASELINES):
                 continue
             tie = tie_level(cells["none"].mean if "none" in cells else None, metric)
@@ -113,7 +120,7 @@ def follow_ups(rows: list[Row], runs: list[Run]) -> list[dict[str, Any]]:
             third = [x for x in (first, second) if undecided and len(trained[x].values) < 3]
             best = trained[imap_best]
             level = [x for x in IMAP_METHODS if _overlap(trained[x], best) or abs(trained[x].mean - best.mean) < tie]
-            br = None if any(f"{x}+br" in trained for x in level) else f"{imap_best}+br"
+            br = None if any(AttackSpec(x, "br").label in trained for x in level) else AttackSpec(imap_best, "br").label
             if br is None and not third:
                 continue
             used = {seed_of[d] for x in third for d in trained[x].run_dirs if d in seed_of}
