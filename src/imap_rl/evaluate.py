@@ -327,6 +327,7 @@ def evaluate(cfg: EvaluateConfig, progress: EpisodeProgress | None = None) -> di
     victim = threat.victim.description
     eps = getattr(threat, "eps", None)
     extra = {} if released is None else {"adversary": released.meta | {"description": released.description}}
+    extra["victim_files"] = dict(getattr(threat.victim, "files", {}))
     return {
         "format": "imap-rl/evaluation",
         "version": 1,
@@ -354,10 +355,13 @@ def evaluate_adversary(
     seed: int = 0,
     progress: Callable[[str, int], Callable[[int], None]] | None = None,
     attacks: tuple[str, ...] | None = None,
+    victim_files: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """The victim of attack config ``cfg`` under the baselines and ``adversary`` (all deterministic).
 
-    ``attacks`` picks among the task's baselines and ``"adversary"`` (default: all of them)."""
+    ``attacks`` picks among the task's baselines and ``"adversary"`` (default: all of them). ``victim_files``
+    (the run's record of the files its victim was read from, path → sha256): the victim loaded now must be read
+    from files of the same contents, or nothing runs."""
     episodes = cfg.eval_episodes if episodes is None else episodes
     task = resolve_task(cfg.task)
     allowed = (*(GAME_ATTACKS if task.is_game else ATTACKS), "adversary")
@@ -373,6 +377,8 @@ def evaluate_adversary(
         white_box=cfg.white_box,
         sim_threads=cfg.sim_threads,
     )  # the same episodes with any number of threads
+    if victim_files:
+        _check_same_victim(victim_files, dict(getattr(threat.victim, "files", {})), threat)
     fns = baseline_attacks(cfg.task, tuple(a for a in names if a != "adversary"), cfg.norm, threat.act_dim)
     if "adversary" in names:
         fns["adversary"] = lambda obs, rngs: adversary.act(obs)
@@ -390,8 +396,23 @@ def evaluate_adversary(
         "config": cfg.to_dict(),
         "eps": eps,
         "victim": victim,
+        "victim_files": dict(getattr(threat.victim, "files", {})),
         "adversary_step": adversary.meta.get("step"),
         "results": results,
         "versions": versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+
+
+def _check_same_victim(recorded: dict[str, str], now: dict[str, str], threat: Any) -> None:
+    """An ImapError (the threat closed) unless the victim is read from files with the contents the adversary
+    was trained against (compared by sha256: a zoo file found in another folder is the same victim)."""
+    if sorted(recorded.values()) == sorted(now.values()):
+        return
+    threat.close()
+    was = ", ".join(f"{p} (sha256 {d[:12]})" for p, d in recorded.items())
+    got = ", ".join(f"{p} (sha256 {d[:12]})" for p, d in now.items()) or "no file"
+    raise ImapError(
+        f"the adversary was trained against {was}; the victim is now read from {got}: refusing to evaluate it "
+        "against another victim"
+    )

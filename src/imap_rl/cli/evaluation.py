@@ -140,6 +140,7 @@ def _evaluate_adversary(
         raise ImapError(f"{path} holds no adversary.pt (is the run finished? `imap-rl attack --resume {path}`)")
     adv = load_adversary(file)
     cfg = AttackConfig.from_dict(adv.meta["config"])
+    recorded = _recorded_victim_files(file.parent)
     target = out or file.parent / f"evaluation-{time.strftime('%Y%m%d-%H%M%S')}.json"
     check_writable(target, "--out")
     cfg.validate()
@@ -147,12 +148,37 @@ def _evaluate_adversary(
         episodes = EvaluateConfig.episodes
     with _progress() as bar:
         result = evaluate_adversary(
-            cfg, adv, episodes=episodes, envs=envs, seed=seed, progress=_episode_bars(bar, "evaluate"), attacks=attacks
+            cfg,
+            adv,
+            episodes=episodes,
+            envs=envs,
+            seed=seed,
+            progress=_episode_bars(bar, "evaluate"),
+            attacks=attacks,
+            victim_files=recorded,
         )
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     title = f"{cfg.task} · {result['victim']} · {cfg.method}/{cfg.schedule}"
     console.print(_results_table(title, result["results"], clean))
     _write(target, result)
+
+
+def _recorded_victim_files(run: Path) -> dict[str, str] | None:
+    """The victim files (path → sha256) the run in folder ``run`` recorded, if the adversary sits in a run."""
+    import json
+
+    from ..rundir import RUN_FORMAT
+
+    try:
+        header = json.loads((run / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    files = header.get("files") if isinstance(header, dict) and header.get("format") == RUN_FORMAT else None
+    if files is not None and not (
+        isinstance(files, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in files.items())
+    ):
+        raise ImapError(f'{run / "config.json"}: "files" must map file paths to sha256 digests')
+    return files
 
 
 def _results_table(title: str, results: dict[str, Any], clean: float | None = None) -> Table:
