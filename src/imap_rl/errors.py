@@ -9,6 +9,15 @@ class ImapError(Exception):
         super().__init__(" ".join(text.split()) if "\n" in text else text)
 
 
+#: Upper bounds of the counts every command takes: far beyond any real run, low enough that a mistyped
+#: exponent is one clear error instead of a traceback, a crash or a budget of centuries.
+MAX_SEED = 2**32 - 1  # what numpy, torch and the environments' resets all take
+MAX_STEPS = 10**11  # environment steps of one run (2M take ~7 minutes here)
+MAX_EPISODES = 10**7
+MAX_ENVS = 4096
+MAX_THREADS = 256
+
+
 def check_range(
     flag: str,
     value: float,

@@ -26,7 +26,7 @@ from . import __version__
 from .blas import one_blas_thread
 from .envs.tasks import GameTask, resolve_task
 from .envs.threats import Norm, SlotThreat, make_threat, random_direction
-from .errors import ImapError, check_field_types, check_range
+from .errors import MAX_ENVS, MAX_EPISODES, MAX_SEED, MAX_THREADS, ImapError, check_field_types, check_range
 
 ATTACKS: tuple[str, ...] = ("none", "random")
 GAME_ATTACKS: tuple[str, ...] = ("none", "random", "zoo")
@@ -69,15 +69,15 @@ class EvaluateConfig:
     of zoo:PPO/ant, sha256-verified) or released:FILE (an ATLA attack-*.model)."""
 
     def validate(self) -> None:
-        check_range("--episodes", self.episodes, 1, integer=True)
-        check_range("--envs", self.envs, 1, integer=True)
-        check_range("--sim-threads", self.sim_threads, 1, integer=True)
+        check_range("--episodes", self.episodes, 1, MAX_EPISODES, integer=True)
+        check_range("--envs", self.envs, 1, MAX_ENVS, integer=True)
+        check_range("--sim-threads", self.sim_threads, 1, MAX_THREADS, integer=True)
         check_field_types(self)
         if self.victim is not None and not isinstance(self.victim, str):
             raise ImapError(f"victim must be a victim spec, got {self.victim!r}")
         if self.eps is not None:
             check_range("--eps", self.eps, 0, 10.0, low_open=True)
-        check_range("--seed", self.seed, 0, integer=True)
+        check_range("--seed", self.seed, 0, MAX_SEED, integer=True)
         if self.norm not in ("linf", "l2"):
             raise ImapError(f"--norm must be linf or l2, got {self.norm!r}")
         game = resolve_task(self.task).is_game

@@ -11,7 +11,7 @@ from ..envs.tasks import Task, resolve_task
 from ..envs.threats import THREATS
 from ..envs.threats.factory import SIM_BACKENDS
 from ..envs.victims import Victim
-from ..errors import ImapError, check_field_types, check_range
+from ..errors import MAX_ENVS, MAX_EPISODES, MAX_SEED, MAX_STEPS, MAX_THREADS, ImapError, check_field_types, check_range
 from .bonuses import METHODS, SCORED_STATES, BonusConfig
 from .bonuses.knn import LISTS as PC_LISTS
 from .ppo import PPOConfig
@@ -190,21 +190,22 @@ class AttackConfig:
         # beyond the victim's observation clip (action threat: the whole range) nothing changes
         if self.eps is not None:
             check_range("--eps", self.eps, 0, EPS_MAX[self.threat] if self.threat in EPS_MAX else None, low_open=True)
-        for flag, value in (
-            ("--steps", self.steps),
-            ("--envs", self.envs),
-            ("--steps-per-update", self.steps_per_update),
-            ("--eval-envs", self.eval_envs),
-            ("--sim-threads", self.sim_threads),
-            ("--checkpoint-every", self.checkpoint_every),
+        for flag, value, high in (
+            ("--steps", self.steps, MAX_STEPS),
+            ("--envs", self.envs, MAX_ENVS),
+            ("--steps-per-update", self.steps_per_update, MAX_STEPS),
+            ("--eval-envs", self.eval_envs, MAX_ENVS),
+            ("--sim-threads", self.sim_threads, MAX_THREADS),
+            ("--torch-threads", self.torch_threads, MAX_THREADS),
+            ("--checkpoint-every", self.checkpoint_every, MAX_STEPS),
         ):
-            check_range(flag, value, 1, integer=True)
-        for flag, value in (
-            ("--seed", self.seed),
-            ("--snapshot-every", self.snapshot_every),
-            ("--eval-episodes", self.eval_episodes),
+            check_range(flag, value, 1, high, integer=True)
+        for flag, value, high in (
+            ("--seed", self.seed, MAX_SEED),
+            ("--snapshot-every", self.snapshot_every, MAX_STEPS),
+            ("--eval-episodes", self.eval_episodes, MAX_EPISODES),
         ):
-            check_range(flag, value, 0, integer=True)
+            check_range(flag, value, 0, high, integer=True)
         check_range("--eta", self.eta, 0)
         self.ppo.validate()
         self.bonus.validate()

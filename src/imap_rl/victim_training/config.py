@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import ImapError, check_field_types, check_range
+from ..errors import MAX_ENVS, MAX_EPISODES, MAX_SEED, MAX_STEPS, MAX_THREADS, ImapError, check_field_types, check_range
 
 ALGOS: tuple[str, ...] = ("ppo", "sac")
 #: SB3's default replay buffer size (SAC).
@@ -85,16 +85,16 @@ class TrainVictimConfig:
         task = resolve_task(self.task)
         if task.is_game:
             raise ImapError(f"train-victim trains single-agent victims; {self.task} is a two-player game")
-        check_range("--steps", self.steps, 1, integer=True)
-        check_range("--seed", self.seed, 0, integer=True)
-        check_range("--envs", self.envs, 1, integer=True)
-        check_range("--eval-episodes", self.eval_episodes, 1, integer=True)
-        check_range("--checkpoint-every", self.checkpoint_every, 0, integer=True)
-        check_range("--torch-threads", self.torch_threads, 1, integer=True)
+        check_range("--steps", self.steps, 1, MAX_STEPS, integer=True)
+        check_range("--seed", self.seed, 0, MAX_SEED, integer=True)
+        check_range("--envs", self.envs, 1, MAX_ENVS, integer=True)
+        check_range("--eval-episodes", self.eval_episodes, 1, MAX_EPISODES, integer=True)
+        check_range("--checkpoint-every", self.checkpoint_every, 0, MAX_STEPS, integer=True)
+        check_range("--torch-threads", self.torch_threads, 1, MAX_THREADS, integer=True)
         if self.gamma is not None:
             check_range("--gamma", self.gamma, 0.0, 1.0, low_open=True)
         check_range("--critics", self.critics, 0, integer=True)
-        check_range("--lr", self.lr, 0.0)
+        check_range("--lr", self.lr, 0.0, 1.0)
         if self.critics and self.algo != "sac":
             raise ImapError("--critics sets SAC's Q-networks: add --algo sac")
         check_range("--tau", self.tau, 0.0, 1.0)
