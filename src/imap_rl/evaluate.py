@@ -377,8 +377,9 @@ def evaluate_adversary(
         white_box=cfg.white_box,
         sim_threads=cfg.sim_threads,
     )  # the same episodes with any number of threads
+    files = dict(getattr(threat.victim, "files", {}))
     if victim_files:
-        _check_same_victim(victim_files, dict(getattr(threat.victim, "files", {})), threat)
+        _check_same_victim(victim_files, files, threat)
     fns = baseline_attacks(cfg.task, tuple(a for a in names if a != "adversary"), cfg.norm, threat.act_dim)
     if "adversary" in names:
         fns["adversary"] = lambda obs, rngs: adversary.act(obs)
@@ -396,7 +397,7 @@ def evaluate_adversary(
         "config": cfg.to_dict(),
         "eps": eps,
         "victim": victim,
-        "victim_files": dict(getattr(threat.victim, "files", {})),
+        "victim_files": files,
         "adversary_step": adversary.meta.get("step"),
         "results": results,
         "versions": versions(),

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import typing
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -49,10 +50,11 @@ def setting(
     return dataclasses.field(default=default, metadata=meta)
 
 
+@functools.cache
 def settings_of(cls: type, prefix: str = "") -> dict[str, Setting]:
     """Every setting of config class ``cls`` by its dotted name (``bonus.k``), nested configs included; a field
     without declared metadata is an ``identity`` setting read by every method. A nested config's own role and
-    methods apply to each of its settings that declares none."""
+    methods apply to each of its settings that declares none. (Computed once per class: do not mutate it.)"""
     hints = typing.get_type_hints(cls)
     out: dict[str, Setting] = {}
     for f in dataclasses.fields(cls):

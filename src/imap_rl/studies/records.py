@@ -107,7 +107,6 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
         missing = [f for f in RECORD_FILES if not _has(run.path, f)]
         if missing:
             raise ImapError(f"{run.path} lacks {', '.join(missing)}; not a finished run")
-        _no_links(run.path, RECORD_FILES)
         for name in RECORD_FILES:
             if name == "metrics.csv":
                 atomic_write_bytes(target / METRICS_GZ, compressed_metrics(run.path))

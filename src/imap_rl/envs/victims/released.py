@@ -100,7 +100,7 @@ def load_released(spec: str, *, zoo_dir: Path | None = None) -> ReleasedAdversar
     import hashlib
 
     from ..zoo import find_entry, read_verified, resolve_alias
-    from ..zoo.manifest import attacker_aliases, canonical_alias, entries
+    from ..zoo.manifest import entries
 
     if not is_released_spec(spec):
         raise ImapError(f"a released attacker spec is released:NAME (e.g. released:PPO/ant), got {spec!r}")
@@ -108,7 +108,7 @@ def load_released(spec: str, *, zoo_dir: Path | None = None) -> ReleasedAdversar
     if not rest:
         raise ImapError(f"{spec}: name a released attacker, e.g. released:PPO/ant (known: {_known()})")
     manifest_paths = {e.path for e in entries()}
-    zoo_victim = task = None
+    task, zoo_victim = released_target(spec) or (None, None)
     looks_like_name = rest.count("/") == 1 and not rest.startswith((".", "/")) and not rest.endswith(".model")
     if rest in manifest_paths or looks_like_name and not Path(rest).exists():
         if rest in manifest_paths and not rest.startswith(ATTACKERS_DIR):
@@ -116,10 +116,9 @@ def load_released(spec: str, *, zoo_dir: Path | None = None) -> ReleasedAdversar
         path = resolve_alias(rest, attacker=True)
         entry = find_entry(path)
         data, _ = read_verified(entry, zoo_dir)  # sha256 checked before deserialisation
-        name = next((k for k, v in attacker_aliases().items() if v == path), canonical_alias(rest))
-        zoo_victim, task = f"zoo:{name}", name.partition("/")[2]
         description = f"released:{entry.path} (sha256 {entry.sha256[:12]})"
     else:
+        task = zoo_victim = None  # a local file: no zoo name says what it attacks
         p = Path(rest)
         if not p.is_file():
             raise ImapError(f"released attacker file not found: {p} (zoo names: {_known()})")
