@@ -37,13 +37,15 @@ def test_auto_runs_the_portfolio_names_the_strongest_and_resumes(tmp_path):
 
 def test_the_portfolio_is_one_of_the_committed_tables_best_pairs():
     """PORTFOLIO is chosen from the robust zoo table: its pair falls short of each row's strongest attack by a
-    summed shortfall within one point of the best pair's, and it holds the best single attack."""
+    summed shortfall within one point of the best pair's, and one of its attacks is within one point of the best
+    single attack (IMAP-SC and IMAP-PC tie within 0.01 points on the 13-row table)."""
     comparison = Path(__file__).parent.parent / "experiments" / "dense-zoo" / "report" / "comparison.json"
     choice = json.loads(comparison.read_text())["attack_choice"]
     pairs = {tuple(sorted(p["attacks"])): p["sum"] for p in choice["pair"]}
     assert len(choice["rows"]) >= 10 and len(pairs) == 10
     assert pairs[tuple(sorted(PORTFOLIO))] <= min(pairs.values()) + 1.0
-    assert choice["single"][0]["attacks"][0] in PORTFOLIO
+    singles = {p["attacks"][0]: p["sum"] for p in choice["single"]}
+    assert min(singles[a] for a in PORTFOLIO) <= min(singles.values()) + 1.0
 
 
 def test_auto_refusals_are_one_error_line_and_write_nothing(tmp_path):
