@@ -227,33 +227,118 @@ def test_a_training_starts_from_another_victims_networks_and_statistics(registry
         named = evil / ("model.zip" if member == "policy.pth" else member)
         assert line.startswith(f"error: {named}") and "refused" in line, line
         assert not (registry / "pwned").exists() and not list(registry.glob(".*.partial"))
+        line = one_error_line(run("pack-victim", "evil", "--out", str(registry.parent / "packed")))  # not re-signed
+        assert line.startswith(f"error: {named}") and "refused" in line, line
+        assert not (registry / "pwned").exists() and not (registry.parent / "packed" / "evil").exists()
 
 
-def test_a_sac_training_extends_only_as_far_as_its_replay_buffer_holds(registry):
-    """SAC's replay buffer is sized to the first run's --steps: a resume asking for more than it holds is refused
-    (the checkpoint kept), one within it finishes."""
-    from imap_rl.errors import ImapError
-    from imap_rl.victim_training import TrainVictimConfig, train_victim
+def test_a_sac_checkpoint_restores_networks_optimisers_statistics_and_replay_buffer(registry):
+    """A resume copies the checkpoint into a model built afresh: its state then saves to the same tensors
+    (networks, optimisers, entropy coefficient, counters, VecNormalize statistics) and its replay buffer holds the
+    checkpoint's transitions; it may extend the training past the first run's --steps (the buffer is built for
+    the new budget)."""
+    import torch
+
+    from imap_rl.victim_training import TrainVictimConfig, make_sb3_model, make_training_env, train_victim
+    from imap_rl.victim_training.checkpoints import _resume, model_state
 
     class Stop(Exception):
         pass
 
-    progress = registry / ".s.partial" / "progress.json"
+    staging = registry / ".s.partial"
+    progress = staging / "progress.json"
 
     def stop_after_a_checkpoint(step, total, mean_return):
         if progress.exists():
             raise Stop
 
-    cfg = dict(task="sparse-hopper", algo="sac", net="16", checkpoint_every=100, eval_episodes=2, name="s")
+    cfg = dict(task="sparse-hopper", algo="sac", net="16", checkpoint_every=150, eval_episodes=2, name="s")
     with pytest.raises(Stop):
         train_victim(TrainVictimConfig(steps=300, **cfg), stop_after_a_checkpoint)
-    done = json.loads(progress.read_text())["steps"]
-    assert 100 <= done < 300
-    with pytest.raises(ImapError, match="holds 302 steps .* resume with --steps 300 or less"):
-        train_victim(TrainVictimConfig(steps=1000, **cfg))
-    assert progress.exists()
-    card = train_victim(TrainVictimConfig(steps=250, **cfg)).card
-    assert card["steps"] == 250 and card["config"]["steps"] == 250
+    record = json.loads(progress.read_text())
+    done = record["steps"]
+    assert 150 <= done < 300 and sorted(record["files"]) == ["model", "replay_buffer", "state", "vecnormalize"]
+
+    longer = TrainVictimConfig(steps=1000, **cfg)
+    fresh = make_sb3_model(longer, make_training_env(longer))
+    untouched = model_state(fresh)
+    _resume(longer, staging, record, fresh)
+    saved = torch.load(staging / record["files"]["state"], weights_only=True)
+    leaves = torch.utils._pytree.tree_leaves
+    restored, before, expected = leaves(model_state(fresh)), leaves(untouched), leaves(saved)
+    assert len(restored) == len(expected) > 20
+    same = [
+        torch.equal(a, b) if isinstance(a, torch.Tensor) else a == b for a, b in zip(restored, expected, strict=True)
+    ]
+    assert all(same)
+    assert not all(torch.equal(a, b) for a, b in zip(before, expected, strict=True) if isinstance(a, torch.Tensor))
+    assert fresh.num_timesteps == done and fresh._n_updates > 0
+    buffer = fresh.replay_buffer
+    with np.load(staging / record["files"]["replay_buffer"], allow_pickle=False) as arrays:
+        rows = arrays["observations"].shape[0]
+        assert rows == buffer.pos == done and buffer.buffer_size == 1002  # built for --steps 1000 (302 at first)
+        for field in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+            assert np.array_equal(getattr(buffer, field)[:rows], arrays[field])
+            assert arrays[field].any() or field in ("dones", "timeouts")
+    card = train_victim(longer).card  # extended past the first run's buffer
+    assert card["steps"] == 1000 and card["config"]["steps"] == 1000
+
+
+def test_a_planted_checkpoint_never_runs_code(registry):
+    """Checkpoint files a writer of the folder replaced with pickles that would run code, progress.json re-signed
+    to match: the resume refuses them in one error line; nothing runs. Old-format checkpoints (SB3 pickles) are
+    refused unread; a registry writable by others is refused before any training."""
+    import hashlib
+    import pickle
+
+    import torch
+
+    class Boom:
+        def __reduce__(self):
+            return (os.system, (f"touch {registry / 'pwned'}",))
+
+    args = ["train-victim", "--steps", "4096", "--checkpoint-every", "2048", "--eval-episodes", "2", "--name", "p"]
+    env = {**os.environ, "IMAP_RL_VICTIMS": str(registry)}
+    p = subprocess.Popen([sys.executable, "-m", "imap_rl", *args], env=env, stderr=subprocess.DEVNULL)
+    staging = registry / ".p.partial"
+    progress = staging / "progress.json"
+    deadline = time.time() + 300
+    while not progress.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    record = json.loads(progress.read_text())
+    state = staging / record["files"]["state"]
+    original = state.read_bytes()
+    for payload in (pickle.dumps(Boom()), _torch_bytes(torch, {"format": "x", "state_dicts": Boom()})):
+        state.write_bytes(payload)
+        for file in ("model", "vecnormalize"):  # the SB3 files too: a resume must not read them at all
+            (staging / record["files"][file]).write_bytes(pickle.dumps(Boom()))
+        digests = {k: hashlib.sha256((staging / v).read_bytes()).hexdigest() for k, v in record["files"].items()}
+        signed = {**record, "sha256": digests}
+        progress.write_text(json.dumps(signed))
+        line = one_error_line(run(*args))
+        assert line.startswith(f"error: {state} is not a checkpoint of this training"), line
+        assert not (registry / "pwned").exists() and not (registry / "p").exists()
+    state.write_bytes(original)
+    progress.write_text(json.dumps({k: v for k, v in record.items() if k != "format"}))
+    line = one_error_line(run(*args))
+    assert "checkpoint of an older imap-rl (SB3 pickles, which are never loaded)" in line, line
+    registry.chmod(0o777)
+    try:
+        line = one_error_line(run(*args))
+    finally:
+        registry.chmod(0o755)
+    assert "is writable by group or others" in line and "chmod go-w" in line, line
+    assert not (registry / "pwned").exists()
+
+
+def _torch_bytes(torch, obj):
+    import io
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
 
 
 def test_a_checkpoint_older_than_a_setting_resumes_with_its_default():

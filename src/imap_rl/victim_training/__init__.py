@@ -16,12 +16,12 @@ a smaller maze, say. The card's ``init`` names it with its steps and sha256.
 Nothing is registered until training and measurement have finished: the files are written into a
 hidden folder beside the registry entry (``.<name>.partial``) and renamed into place at the end. Long
 trainings are resumable: every ``--checkpoint-every`` steps the model, its VecNormalize statistics and
-(SAC) its replay buffer are saved there under new names, then ``progress.json`` — steps done, wall time,
+(SAC) its replay buffer are saved there, pickle-free, under new names, then ``progress.json`` — steps done, wall time,
 the settings and the files' sha256 — is replaced, then the older files are removed, so a kill at any
 moment leaves one complete checkpoint. The same command again resumes from it: the settings must be
-the same (``--steps`` may change: a training may be cut short down to its checkpoint's steps, or extended
-where SAC's replay buffer holds the longer training whole), and each file must match its sha256 (only
-files this training wrote are ever deserialised, by SB3's own loaders).
+the same (``--steps`` may change: a training may be cut short down to its checkpoint's steps, or extended),
+and each file must match its sha256. A resume builds the model afresh and copies the checkpoint's tensors into
+it (:mod:`.checkpoints`): no file is ever handed to SB3's pickle loaders.
 
 The package: :mod:`.config` (the settings and the card), :mod:`.models` (the SB3 model and its environment),
 :mod:`.checkpoints` (resumable checkpoints); here, the training itself.
@@ -40,7 +40,7 @@ from typing import Any
 from ..envs.victims.trained import CARD, CARD_FORMAT, MODEL, VECNORM, registry_dir, sha256
 from ..errors import ImapError
 from ..io import atomic_write_json, check_writable, exclusive_lock
-from .checkpoints import PROGRESS, RUN_ONLY, _read_progress, _resume, _save_checkpoint, _settings
+from .checkpoints import PROGRESS, RUN_ONLY, _read_progress, _resume, _save_checkpoint, _settings, check_private
 from .config import ALGOS, HER_SETTINGS, SB3_BUFFER_SIZE, TrainVictimConfig, VictimCard
 from .models import ProgressFn, _observations, _training_env, _victim_task, make_sb3_model, make_training_env
 
@@ -93,6 +93,7 @@ def train_victim(cfg: TrainVictimConfig, progress: ProgressFn | None = None, com
     if final.exists():
         raise ImapError(f"a trained victim named {name} exists ({final}); choose another --name or remove it")
     check_writable(root, "victim registry", folder=True)
+    check_private(root)
     with exclusive_lock(root / f".{name}.lock", f"the training of trained victim {name}"):
         return _train(cfg, progress, command, root, final)
 
@@ -117,7 +118,8 @@ def _train(
             model, done, spent = make_sb3_model(cfg, venv), 0, 0.0
             init = warm_start(cfg, model, venv) if cfg.init else None
         else:
-            model, venv = _resume(cfg, staging, previous, venv)
+            model = make_sb3_model(cfg, venv)
+            _resume(cfg, staging, previous, model)
             done, spent, init = int(previous["steps"]), float(previous["training_seconds"]), previous.get("init")
         t0 = time.perf_counter()
 

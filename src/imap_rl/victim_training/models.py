@@ -17,7 +17,7 @@ def make_sb3_model(cfg: TrainVictimConfig, venv: Any) -> Any:
 
     lr = {"learning_rate": cfg.lr} if cfg.lr else {}
     # SAC's replay buffer holds every step of a training shorter than SB3's default size (1M) either way; sized
-    # to the training, its checkpoints are smaller (SB3 pickles the whole array) and the training is the same
+    # to the training it takes less memory and the training is the same (a resume builds it for its own --steps)
     buffer = {"buffer_size": min(SB3_BUFFER_SIZE, cfg.steps + 2 * cfg.envs)}
     policy = {  # --net and --critics, over the defaults (SB3's, or HER_SETTINGS' with --her)
         **({"net_arch": cfg.hidden_sizes} if cfg.hidden_sizes else {}),

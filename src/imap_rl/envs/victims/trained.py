@@ -129,7 +129,7 @@ def pack(name: str, out: Path) -> Path:
     import torch
 
     from ...io import atomic_write_json, check_writable
-    from .sb3 import read_sb3_zip
+    from .sb3 import read_sb3_zip, read_vecnormalize_stats
 
     folder, card = verified(name)
     if card.get("packed"):
@@ -140,6 +140,8 @@ def pack(name: str, out: Path) -> Path:
     if dest.exists():
         raise ImapError(f"{dest} exists; refusing to overwrite it (remove it or choose another --out)")
     _, state = read_sb3_zip(folder / MODEL)
+    if (folder / VECNORM).is_file():  # copied as it is: read it first, restricted-unpickled, so a payload is refused
+        read_vecnormalize_stats(folder / VECNORM)
     acting = {k: v.clone() for k, v in state.items() if k.startswith(ACTING_KEYS)}
     if not any(k.startswith(("actor.mu.", "action_net.")) for k in acting):
         raise ImapError(f"trained victim {name}: its model holds no SAC actor or PPO policy to pack")
