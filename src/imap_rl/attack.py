@@ -117,7 +117,9 @@ def attack(
         with run.lock():
             cfg.validate()
             if run.evaluation_path.exists():  # already finished: nothing to train or evaluate
-                return _result(run, cfg, json.loads(run.evaluation_path.read_text()))
+                evaluation = json.loads(run.evaluation_path.read_text())
+                run.check_settings(evaluation.get("config"), f"the run finished ({run.evaluation_path.name})")
+                return _result(run, cfg, evaluation)
             state = run.load_checkpoint()
             if state is None and run.checkpoint_info_path.exists():
                 raise ImapError(

@@ -1,10 +1,10 @@
 """Victim evaluation: N seeded episodes on a batch of environments, with or without an attack.
 
 Episode ``i`` starts from ``reset(seed=seed + i)`` whatever the number of parallel
-environments, and the random attack of episode ``i`` draws from its own generator, so
-an episode's initial state and noise stream do not depend on ``envs``. (Batched float32
-inference of a different batch size can still differ in the last bit, which chaotic
-locomotion can amplify; same config ⇒ same numbers.)
+environments, the random attack of episode ``i`` draws from its own generator, and the
+victims' and the adversary's forward passes are computed a row at a time
+(:func:`imap_rl.envs.victims.base.rowwise`), so an episode's result does not depend on ``envs``:
+the same config gives the same numbers, with any number of environments, on the same machine.
 
 Single-agent tasks report the victim's return; sparse tasks also its success rate (episodes
 that reached the goal) and games the attack success rate ASR = adversary wins / episodes,

@@ -42,8 +42,11 @@ VERSION = 1
 
 
 class RunDir:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, config: dict[str, Any] | None = None):
         self.path = Path(path)
+        self.config = config
+        """The settings of ``config.json`` as this process read or wrote them: each checkpoint records them, and a
+        resume whose ``config.json`` says otherwise is refused (:meth:`load_checkpoint`)."""
 
     config_path = property(lambda self: self.path / "config.json")
     metrics_path = property(lambda self: self.path / "metrics.csv")
@@ -65,7 +68,7 @@ class RunDir:
                 f"run directory {path} already exists and is not empty; use --resume {path} "
                 "to continue it or choose another --run-dir"
             )
-        run = cls(path)
+        run = cls(path, header.get("config"))
         atomic_write_json(run.config_path, {"format": RUN_FORMAT, "version": VERSION, **header})
         return run
 
@@ -84,7 +87,20 @@ class RunDir:
             raise ImapError(f"--resume: {run.path} is not an imap-rl attack run (config.json has another format)")
         if header.get("version", 0) > VERSION:
             raise ImapError(f"--resume: run format version {header['version']} is newer than this imap-rl ({VERSION})")
+        run.config = header.get("config")
         return run, header
+
+    def check_settings(self, recorded: Any, what: str) -> None:
+        """Refuse to go on when ``recorded`` (the settings a checkpoint or evaluation was made with) is not
+        ``config.json``'s: an edited config would mix settings within one run."""
+        if recorded is None or self.config is None or recorded == self.config:
+            return
+        changed = sorted(k for k in set(recorded) | set(self.config) if recorded.get(k) != self.config.get(k))
+        detail = ", ".join(f"{k}: {recorded.get(k)!r} → {self.config.get(k)!r}" for k in changed[:4])
+        raise ImapError(
+            f"--resume: {self.config_path} was changed after {what} ({detail}); restore it — a run keeps its "
+            "settings (start a new run for others)"
+        )
 
     lock_path = property(lambda self: self.path / ".lock")
 
@@ -126,7 +142,10 @@ class RunDir:
     # ------------------------------------------------------------- checkpoint
     def save_checkpoint(self, state: dict[str, Any]) -> None:
         buf = io.BytesIO()
-        torch.save({"format": CHECKPOINT_FORMAT, "version": VERSION, "state": _tensors(state)}, buf)
+        payload = {"format": CHECKPOINT_FORMAT, "version": VERSION, "state": _tensors(state)}
+        if self.config is not None:  # the settings it was made with, checked on resume
+            payload["config"] = json.dumps(self.config, sort_keys=True)
+        torch.save(payload, buf)
         atomic_write_bytes(self.checkpoint_path, buf.getvalue())
         # beside it, what a resume must find: a checkpoint that vanishes is then reported, not restarted from zero
         atomic_write_json(
@@ -145,6 +164,8 @@ class RunDir:
             ) from exc
         if not isinstance(d, dict) or d.get("format") != CHECKPOINT_FORMAT or not isinstance(d.get("state"), dict):
             raise ImapError(f"--resume: {self.checkpoint_path} is not an imap-rl checkpoint")
+        if isinstance(d.get("config"), str):
+            self.check_settings(json.loads(d["config"]), f"its checkpoint {self.checkpoint_path.name} was written")
         return d["state"]
 
     # ---------------------------------------------------------------- metrics

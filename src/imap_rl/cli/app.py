@@ -49,11 +49,31 @@ def say(text: str, *, err: bool = False) -> None:
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+RESUME_HINT: list[str] = []
+"""How to continue the command under way, set once it is known (``attack``: its run directory); Ctrl-C says it."""
+
+
+def resume_hint(text: str) -> None:
+    RESUME_HINT[:] = [text]
+
+
+def same_command() -> str:
+    """The command line this process was started with, quoted for a shell: rerunning it resumes."""
+    import shlex
+
+    return " ".join(["imap-rl", *map(shlex.quote, sys.argv[1:])])
+
+
 def user_errors(fn: F) -> F:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        RESUME_HINT.clear()
         try:
             return fn(*args, **kwargs)
+        except KeyboardInterrupt:
+            hint = f"; to go on from the last checkpoint: {RESUME_HINT[0]}" if RESUME_HINT else ""
+            err_console.print(f"interrupted{escape(hint)}", highlight=False, soft_wrap=True)
+            raise typer.Exit(130) from None
         except ImapError as exc:
             err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -25,6 +26,8 @@ from .app import (
     app,
     console,
     err_console,
+    resume_hint,
+    same_command,
     say,
     user_errors,
 )
@@ -61,6 +64,7 @@ def attack(
 
         def on_start(run: Any, c: AttackConfig, step: int) -> None:
             say(f"run directory: {run.path}", err=True)
+            resume_hint(f"imap-rl attack --resume {shlex.quote(str(run.path))}")
             state["name"] = f"{c.method}/{c.schedule} vs {c.victim or c.task}"
             say(f"training {state['name']}: {c.updates * c.steps_per_update:,} steps", err=True)
             state["tid"] = bar.add_task("starting", total=c.updates * c.steps_per_update, completed=step)
@@ -81,6 +85,10 @@ def attack(
             on_start=on_start,
         )
     result = outcome.evaluation
+    if not result["results"]:  # --eval-episodes 0: trained, not measured
+        say(f"no evaluation (--eval-episodes 0); measure it with: imap-rl evaluate --adversary {outcome.run_dir}")
+        say(f"run directory: {outcome.run_dir}")
+        return
     clean = result["results"].get("none", {}).get("summary", {}).get("mean")
     c = result["config"]
     where = f" · ε={result['eps']} ({c['norm']}, {c['threat']})" if result["eps"] is not None else ""
@@ -109,6 +117,7 @@ def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, 
     where = run_dir or Path("runs") / "attack" / f"{stamp}-{slug(cfg.task_name)}-{slug(cfg.victim or 'default')}-auto"
     say(f"--method auto: {' and '.join(chosen)}, {cfg.steps // len(chosen):,} steps each, in {where}", err=True)
     show = _StudyProgress()
+    resume_hint(same_command())
     try:
         result = attack_portfolio(cfg, where, attacks=chosen, progress=show)
     finally:

@@ -9,7 +9,7 @@ from rich.table import Table
 
 from .. import offscreen  # noqa: F401 — before anything imports mujoco
 from ..errors import ImapError
-from .app import _StudyProgress, app, console, say, user_errors
+from .app import _StudyProgress, app, console, resume_hint, same_command, say, user_errors
 
 
 @app.command()
@@ -56,6 +56,7 @@ def sweep(
         console.print(f"{len(cells)} cells")
         return
     show = _StudyProgress()
+    resume_hint(same_command())  # finished cells are kept, running ones resume from their checkpoints
     try:
         result = run_study(
             study,

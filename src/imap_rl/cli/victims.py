@@ -12,7 +12,7 @@ from rich.table import Table
 from .. import offscreen  # noqa: F401 — before anything imports mujoco
 from ..progress import hms
 from ..victim_training import TrainVictimConfig
-from .app import app, console, err_console, say, user_errors
+from .app import app, console, err_console, resume_hint, same_command, say, user_errors
 from .options import build_config, dataclass_options, with_options
 
 
@@ -84,6 +84,8 @@ def train_victim(**options: Any) -> None:
             err=True,
         )
 
+    if cfg.checkpoint_every:
+        resume_hint(f"{same_command()}  (the same command; a kill before the first checkpoint starts afresh)")
     card = run(cfg, progress, command=command_line())
     m = card.card["measured"]
     score = f"success {100 * m['success']:.1f} %" if "success" in m else f"return {m['return']:.1f}"

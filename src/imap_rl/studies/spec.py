@@ -248,10 +248,19 @@ def _config_from_options(options: dict[str, Any]) -> Any:
             if bad:
                 raise ImapError(f"[options.{key}]: unknown key '{bad[0]}'; allowed: {', '.join(sorted(sub))}")
             if key == "ppo" and "hidden" in value:
-                value = {**value, "hidden": tuple(value["hidden"])}
+                hidden = value["hidden"]
+                if not isinstance(hidden, list) or not all(
+                    isinstance(h, int) and not isinstance(h, bool) for h in hidden
+                ):
+                    raise ImapError(
+                        f"[options.ppo] hidden must be a list of layer sizes, e.g. [64, 64]; got {hidden!r}"
+                    )
+                value = {**value, "hidden": tuple(hidden)}
             kwargs[key] = nested[key](**value)
         else:
             kwargs[key] = value
+    if kwargs.get("eval_episodes", 1) == 0:
+        raise ImapError("[options] eval_episodes = 0: a study's cells are their evaluations; give 1 or more")
     try:
         return AttackConfig(**kwargs)
     except TypeError as exc:

@@ -205,6 +205,29 @@ def _same_cell_config(cell: Cell, run_dir: Path) -> None:
         )
 
 
+ADDRESS_TIMEOUT_S = 5.0
+"""How long ``--address`` may take to accept a connection before the sweep gives up."""
+
+
+def check_address(address: str) -> None:
+    """An ImapError unless ``address`` (``HOST:PORT`` or ``ray://HOST:PORT``; ``auto`` is Ray's own lookup)
+    accepts a TCP connection within :data:`ADDRESS_TIMEOUT_S` seconds."""
+    import socket
+
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ImapError(f"--address {address!r}: give the Ray head as HOST:PORT (e.g. 10.0.0.5:6379) or auto")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=ADDRESS_TIMEOUT_S).close()
+    except OSError as exc:
+        raise ImapError(
+            f"--address {address}: cannot reach {host}:{port} within {ADDRESS_TIMEOUT_S:g} s ({exc}); "
+            "is a Ray head running there (ray start --head)?"
+        ) from None
+
+
 def run_study(
     spec: StudySpec,
     study_dir: Path | str,
@@ -226,6 +249,8 @@ def run_study(
         raise ImapError(f"--parallel must be ≥ 1, got {parallel}")
     if address is not None and backend != "ray":
         raise ImapError("--address is for --backend ray")
+    if address is not None:
+        check_address(address)  # before the study folder is made: an unreachable cluster would hang Ray
     study_dir = Path(study_dir)
     cells = prepare_study(spec, study_dir, only)
     todo = [c for c in cells if not (study_dir / "runs" / c.name / "evaluation.json").exists()]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import ImapError
-from .base import LstmState, MlpVictim, Normalized, ObsNormalizer, sample_actions, sigmoid
+from .base import LstmState, MlpVictim, Normalized, ObsNormalizer, rowwise, sample_actions, sigmoid
 from .safe_pickle import RNG_MODULES, ForbiddenGlobal, Inert, pickle_module
 
 #: Dead modules whose classes the checkpoints pickle; they load as inert records.
@@ -88,12 +88,12 @@ class LstmVictim(Normalized):
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
         x, s = np.asarray(nobs, np.float32), self.state
         s.ensure(x.shape[0])
-        e = x @ self.w_embed.T + self.b_embed
-        gates = e @ self.w_ih.T + s.h @ self.w_hh.T + self.b_lstm
+        e = rowwise(x, self.w_embed.T) + self.b_embed
+        gates = rowwise(e, self.w_ih.T) + rowwise(s.h, self.w_hh.T) + self.b_lstm
         i, f, g, o = np.split(gates, 4, axis=1)  # torch gate order
         s.c = sigmoid(f) * s.c + sigmoid(i) * np.tanh(g)
         s.h = sigmoid(o) * np.tanh(s.c)
-        return sample_actions(s.h @ self.w_out.T + self.b_out, self.log_std, deterministic, rng)
+        return sample_actions(rowwise(s.h, self.w_out.T) + self.b_out, self.log_std, deterministic, rng)
 
 
 def victim_from_checkpoint(ckpt: dict[str, Any], description: str) -> MlpVictim | LstmVictim:

@@ -126,8 +126,8 @@ class MlpVictim(Normalized):
     def mean_action(self, nobs: np.ndarray) -> np.ndarray:
         x = np.asarray(nobs, dtype=np.float32)
         for w, b in zip(self._wt[:-1], self._b[:-1]):
-            x = self._act_fn(x @ w + b)
-        return x @ self._wt[-1] + self._b[-1]
+            x = self._act_fn(rowwise(x, w) + b)
+        return rowwise(x, self._wt[-1]) + self._b[-1]
 
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
         a = sample_actions(self.mean_action(nobs), self._log_std, deterministic, rng)
@@ -148,17 +148,25 @@ class SquashedMlpVictim(MlpVictim):
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
         x = np.asarray(nobs, dtype=np.float32)
         for w, b in zip(self._wt[:-1], self._b[:-1]):
-            x = self._act_fn(x @ w + b)
-        u = x @ self._wt[-1] + self._b[-1]
+            x = self._act_fn(rowwise(x, w) + b)
+        u = rowwise(x, self._wt[-1]) + self._b[-1]
         if not deterministic:
             assert self.log_std_weight is not None and self.log_std_bias is not None
-            log_std = np.clip(x @ np.asarray(self.log_std_weight, np.float32).T + self.log_std_bias, -20.0, 2.0)
+            log_std = np.clip(rowwise(x, np.asarray(self.log_std_weight, np.float32).T) + self.log_std_bias, -20, 2)
             rng = rng if rng is not None else np.random.default_rng()
             u = u + np.exp(log_std, dtype=np.float32) * rng.standard_normal(size=np.shape(u), dtype=np.float32)
         a = np.tanh(u)
         if self.action_low is None or self.action_high is None:
             return a
         return np.asarray(self.action_low + 0.5 * (a + 1.0) * (self.action_high - self.action_low), np.float32)
+
+
+def rowwise(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``x @ w`` a row at a time: a stacked product, one BLAS call of the same shape per row, so a row's result is
+    bit for bit the same however many rows are computed beside it (a batched product's rounding depends on the
+    batch size, and a chaotic episode amplifies the difference). As fast as the batched product at a policy's
+    sizes; what makes an evaluation's episode i independent of ``--envs``."""
+    return np.matmul(np.asarray(x)[:, None, :], w)[:, 0, :]
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:

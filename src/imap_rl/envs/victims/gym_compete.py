@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 
 from ...errors import ImapError
-from .base import LstmState, Normalized, ObsNormalizer, sample_actions, sigmoid
+from .base import LstmState, Normalized, ObsNormalizer, rowwise, sample_actions, sigmoid
 from .safe_pickle import restricted_loads
 
 Layout = Literal["mlp", "lstm"]
@@ -86,16 +86,16 @@ class GymCompeteVictim(Normalized):
         x = np.asarray(nobs, np.float32)
         if self.layout == "mlp":
             w0, b0, w1, b1, w2, b2 = self.params
-            return np.tanh(np.tanh(x @ w0 + b0) @ w1 + b1) @ w2 + b2
+            return rowwise(np.tanh(rowwise(np.tanh(rowwise(x, w0) + b0), w1) + b1), w2) + b2
         s = self.state
         s.ensure(x.shape[0])
         we, be, kernel, bias, wo, bo = self.params
-        e = np.maximum(x @ we + be, 0.0)
-        gates = np.concatenate([e, s.h], axis=1) @ kernel + bias
+        e = np.maximum(rowwise(x, we) + be, 0.0)
+        gates = rowwise(np.concatenate([e, s.h], axis=1), kernel) + bias
         i, j, f, o = np.split(gates, 4, axis=1)  # TF BasicLSTMCell order, forget bias +1
         s.c = s.c * sigmoid(f + 1.0) + sigmoid(i) * np.tanh(j)
         s.h = np.tanh(s.c) * sigmoid(o)
-        return s.h @ wo + bo
+        return rowwise(s.h, wo) + bo
 
     def act(self, nobs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None) -> np.ndarray:
         return sample_actions(self.mean_action(nobs), self.log_std, deterministic, rng)

@@ -75,6 +75,14 @@ def read_card(folder: Path) -> dict[str, Any]:
         raise ImapError(f"{path} is unreadable: {exc}") from None
     if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
         raise ImapError(f"{path} is not an imap-rl victim card")
+    digests = card.get("sha256", {})
+    if not isinstance(digests, dict) or not all(
+        isinstance(f, str) and "/" not in f and isinstance(d, str) and len(d) == 64 for f, d in digests.items()
+    ):
+        raise ImapError(f"{path}: its sha256 must map each file name of the folder to a 64-digit hex digest")
+    for key, kind in (("victim_task", str), ("task", str), ("algo", str)):
+        if key in card and not isinstance(card[key], kind):
+            raise ImapError(f"{path}: {key} must be a {kind.__name__}, not {card[key]!r}")
     return card
 
 

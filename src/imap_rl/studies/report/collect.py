@@ -123,6 +123,10 @@ def _check_run(run_path: Path, config: Any, evaluation: Any) -> None:
         _check_summary(where, name, result, summary)
 
 
+MAX_RETURN = 1e12
+"""The largest per-episode return a record may hold (10^7 steps of a reward of 10^5)."""
+
+
 def _check_summary(where: Path, name: str, result: dict[str, Any], summary: dict[str, Any]) -> None:
     """A record is trusted only if its summary is what its episodes say: the mean (and the success or attack
     success rate) recomputed from the per-episode data, which must be there and finite."""
@@ -133,6 +137,8 @@ def _check_summary(where: Path, name: str, result: dict[str, Any], summary: dict
         or not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in returns)
     ):
         raise ImapError(f"{where}: result {name!r} has no per-episode returns of finite numbers")
+    if max(abs(x) for x in returns) > MAX_RETURN:  # finite, but no episode returns that; their mean would overflow
+        raise ImapError(f"{where}: result {name!r} has per-episode returns beyond ±{MAX_RETURN:g}; refusing it")
     checks = [("mean", float(np.mean(returns))), ("episodes", len(returns))]
     for rate, outcomes in (("success", "victim_won"), ("asr", "adversary_won")):
         if rate in summary:
