@@ -90,28 +90,45 @@ def refuse_symlink(path: Path, what: str) -> None:
 @contextmanager
 def exclusive_lock(path: Path, what: str) -> Iterator[None]:
     """Hold ``path`` (a lock file) for this process: a second process fails at once with an ImapError naming
-    ``what`` and the holder. The lock is the kernel's (``flock``): released when the holder ends, however."""
+    ``what`` and the holder. The lock is the kernel's (``flock``): released when the holder ends, however. The
+    holder removes the file when it is done (a kill leaves it, harmless: the next holder takes it over), so a
+    finished or failed command leaves no lock file behind; a process that opened the file just before it was
+    removed finds its inode gone from the path after locking it, and opens the path again."""
     import fcntl
 
     from .errors import ImapError
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    refuse_symlink(path, "the lock file")
-    try:  # O_NOFOLLOW: a link planted between the check and the open is refused too
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    except OSError as exc:
-        raise ImapError(f"cannot open the lock file {path}: {exc.strerror}") from None
-    try:
+    while True:
+        refuse_symlink(path, "the lock file")
+        try:  # O_NOFOLLOW: a link planted between the check and the open is refused too
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise ImapError(f"cannot open the lock file {path}: {exc.strerror}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
             raise ImapError(
                 f"{what} is in use by {holder}; wait for it to end (or stop it) before running this one"
             ) from None
+        try:
+            current = os.stat(path, follow_symlinks=False).st_ino
+        except FileNotFoundError:
+            current = None
+        if current == os.fstat(fd).st_ino:
+            break
+        os.close(fd)  # the previous holder removed this file as we opened it: take the path afresh
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
         yield
     finally:
+        try:
+            if os.stat(path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino:
+                os.unlink(path)  # still ours: remove it while holding the lock
+        except FileNotFoundError:
+            pass
         os.close(fd)  # releases the lock

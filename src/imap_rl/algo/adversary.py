@@ -31,12 +31,14 @@ class Adversary:
 
     def act(self, obs: np.ndarray, deterministic: bool = True, gen: torch.Generator | None = None) -> np.ndarray:
         """Adversary outputs in [-1, 1] for raw observations (the mean action when deterministic)."""
-        x = torch.from_numpy(self.obs_rms.normalize(obs, self.obs_clip))
+        single = np.ndim(obs) == 1  # one observation: one action
+        x = torch.from_numpy(np.atleast_2d(self.obs_rms.normalize(obs, self.obs_clip)))
         with torch.no_grad():  # a row at a time: a row's action is the same however many are evaluated beside it
             rows = [self.policy(x[i : i + 1]) for i in range(x.shape[0])]
             mean, log_std = (torch.cat(parts) for parts in zip(*rows, strict=True))
             a = mean if deterministic else mean + log_std.exp() * torch.randn(mean.shape, generator=gen)
-        return a.clamp(-1.0, 1.0).numpy()
+        out = a.clamp(-1.0, 1.0).numpy()
+        return out[0] if single else out
 
     def save(self, path: Path) -> None:
         buf = io.BytesIO()
