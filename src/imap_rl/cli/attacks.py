@@ -45,6 +45,11 @@ def attack(
         help="Continue the interrupted run in this directory from its last "
         "checkpoint (its settings are taken from its config.json).",
     ),
+    space: Path | None = typer.Option(
+        None,
+        help="--method search: a TOML file of search-space settings over the defaults (methods, lr, ent_coef, "
+        "clip, minibatch, rollout = [[envs, steps per update], …], trial_fraction, eta, rungs).",
+    ),
     **options: Any,
 ) -> None:
     """Train an adversarial policy against a frozen victim, then evaluate the victim under it (--method auto: a short
@@ -53,6 +58,10 @@ def attack(
 
     if options["method"] == "auto":
         return _attack_auto(ctx, run_dir, resume, options)
+    if options["method"] == "search":
+        return _attack_search(ctx, run_dir, resume, space, options)
+    if space is not None:
+        raise ImapError("--space is for --method search")
     cfg = None
     if resume is not None:
         _refuse_given(ctx, {"resume"}, f"a resumed run keeps the settings in {resume / 'config.json'}")
@@ -131,6 +140,64 @@ def _attack_auto(ctx: typer.Context, run_dir: Path | None, resume: Path | None, 
         table.add_row(r["attack"], f"{r['steps']:,}", fmt(r["value"]), fmt(r["clean"]), r["run_dir"])
     console.print(table)
     say(f"strongest: {result.best['attack']} · {where / 'portfolio.json'}")
+
+
+def _attack_search(
+    ctx: typer.Context, run_dir: Path | None, resume: Path | None, space_file: Path | None, options: dict[str, Any]
+) -> None:
+    """``--method search``: :mod:`imap_rl.studies.search` in the run directory."""
+    import tomllib
+
+    from ..studies.search import METRIC, SearchSpace, check_search, worst_case_search
+
+    if resume is not None:
+        raise ImapError("--method search resumes by running the same command with the same --run-dir")
+    if _given(ctx, "schedule"):
+        raise ImapError("--schedule: --method search trains constant-τ attacks")
+    space = SearchSpace()
+    if space_file is not None:
+        try:
+            space = SearchSpace.from_dict(tomllib.loads(space_file.read_text()))
+        except FileNotFoundError:
+            raise ImapError(f"--space {space_file} does not exist") from None
+        except (tomllib.TOMLDecodeError, TypeError) as exc:
+            raise ImapError(f"--space {space_file}: {exc}") from None
+    method = options["method"] if options.get("method") not in ("search", None) else "pc"
+    cfg = build_config(AttackConfig, {**options, "method": method})
+    plan = check_search(cfg, space)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    where = run_dir or Path("runs") / "attack" / f"{stamp}-{slug(cfg.task_name)}-{slug(cfg.victim or 'default')}-search"
+    check_writable(where, "run directory", folder=True)
+    say(
+        f"--method search: {plan['budget']:,} steps in all, trials of up to {plan['trial_steps']:,} "
+        f"(first rung {plan['grace']:,}), in {where}",
+        err=True,
+    )
+    resume_hint(same_command())
+    result = worst_case_search(cfg, where, space)
+    record = result.record
+    table = Table(title=f"{cfg.task_name} · {cfg.victim or 'default victim'} · --method search")
+    for col in ("trial", "attack", "lr", "ent", "clip", "minibatch", "envs × steps", "steps", "train return", "status"):
+        table.add_column(col, overflow="fold")
+    for t in sorted(
+        record["trials"], key=lambda t: (t["status"] != "finished", t[METRIC] if t[METRIC] is not None else 1e30)
+    ):
+        s = t["settings"]
+        table.add_row(
+            t["trial"], s["method"], f"{s['lr']:g}", f"{s['ent_coef']:g}", f"{s['clip']:g}", str(s["minibatch"]),
+            f"{s['rollout'][0]} × {s['rollout'][1]}", f"{t['steps']:,}",
+            "–" if t[METRIC] is None else f"{t[METRIC]:.1f}", t["status"],
+        )  # fmt: skip
+    console.print(table)
+    results = result.evaluation["results"]
+    clean = results.get("none", {}).get("summary", {}).get("mean")
+    console.print(
+        _results_table(f"winner {record['winner']['trial']} ({record['winner']['settings']['method']})", results, clean)
+    )
+    say(
+        f"spent {record['spent_steps']:,} steps ({record['losing_steps']:,} on trials that lost) in "
+        f"{record['wall_seconds'] / 60:.1f} min · {where / 'search.json'}"
+    )
 
 
 # every AttackConfig field is an option (nested PPO and bonus settings in their own help panels)
