@@ -132,3 +132,10 @@ def test_ctrl_c_says_how_to_resume(tmp_path):
     last = err.strip().splitlines()[-1]
     assert last == f"interrupted; to go on from the last checkpoint: imap-rl attack --resume {out}", err
     assert "Traceback" not in err
+
+
+def test_evaluate_out_in_proc_fails_before_the_evaluation():
+    t0 = time.monotonic()
+    line = one_error_line(run("evaluate", "--episodes", "50", "--out", "/proc/x.json"))
+    assert "--out /proc/x.json: nothing can be written in /proc" in line, line
+    assert time.monotonic() - t0 < 20  # before 150 episodes, not after

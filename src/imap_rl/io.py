@@ -76,6 +76,14 @@ def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
         parent = parent.parent
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise ImapError(f"{what} {path}: {parent} is not a writable folder")
+    import tempfile
+
+    try:  # the permission bits do not tell all (root, /proc, a read-only mount): a file is made and removed
+        fd, probe = tempfile.mkstemp(prefix=".imap-rl-probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ImapError(f"{what} {path}: nothing can be written in {parent} ({exc.strerror})") from None
 
 
 def refuse_symlink(path: Path, what: str) -> None:

@@ -174,7 +174,7 @@ def _attack_search(
         err=True,
     )
     resume_hint(same_command())
-    result = worst_case_search(cfg, where, space)
+    result = worst_case_search(cfg, where, space, progress=lambda line: say(line, err=True))
     record = result.record
     table = Table(title=f"{cfg.task_name} · {cfg.victim or 'default victim'} · --method search")
     for col in ("trial", "attack", "lr", "ent", "clip", "minibatch", "envs × steps", "steps", "train return", "status"):

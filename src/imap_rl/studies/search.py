@@ -292,6 +292,41 @@ class _Budget:
         return sum(self.spent.values()) >= self.budget
 
 
+def _progress_callback(
+    progress: Any, stopper: _Budget, names: list[str], settings: list[dict[str, Any]], trial_steps: int
+) -> Any:
+    """A Tune callback giving ``progress`` a line when a trial starts or ends and every 30 s in between."""
+    from ray.tune import Callback
+
+    class Lines(Callback):
+        last = 0.0
+
+        def _line(self, trial: Any, what: str, result: dict[str, Any] | None = None) -> None:
+            i = int(trial.config["index"])
+            s = settings[i]
+            where = f" · step {result['steps']:,} · victim return {result[METRIC]:.1f}" if result else ""
+            spent = sum(stopper.spent.values())
+            progress(
+                f"search: {names[i]} ({s['method']}, lr {s['lr']:g}, minibatch {s['minibatch']}, "
+                f"{s['rollout'][0]}×{s['rollout'][1]}) {what}{where} · spent {spent:,}/{stopper.budget:,} steps"
+            )
+
+        def on_trial_start(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:
+            self._line(trial, "started")
+
+        def on_trial_result(self, iteration: int, trials: list[Any], trial: Any, result: dict, **info: Any) -> None:
+            if time.monotonic() - self.last >= 30:
+                self.last = time.monotonic()
+                self._line(trial, "running", result)
+
+        def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:
+            result = trial.last_result if METRIC in (trial.last_result or {}) else None
+            stopped = result is not None and result["steps"] < trial_steps
+            self._line(trial, "stopped" if stopped else "ended", result)
+
+    return Lines()
+
+
 def worst_case_search(
     cfg: AttackConfig, run_dir: Path | str, space: SearchSpace | None = None, progress: Any = None
 ) -> SearchResult:
@@ -327,6 +362,9 @@ def worst_case_search(
         i = int(config["index"])
         _run_trial({**config, "settings": settings[i], "run_dir": str(trials_dir / names[i])})
 
+    callbacks = []
+    if progress is not None:
+        callbacks.append(_progress_callback(progress, stopper, names, settings, plan["trial_steps"]))
     scheduler = AsyncHyperBandScheduler(
         time_attr="steps",
         metric=METRIC,
@@ -349,6 +387,7 @@ def worst_case_search(
                 storage_path=str(run_dir / "tune"),
                 stop=stopper,
                 verbose=0,
+                callbacks=callbacks,
                 failure_config=tune.FailureConfig(max_failures=0),
             ),
         )
