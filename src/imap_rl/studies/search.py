@@ -200,13 +200,21 @@ def check_search(cfg: AttackConfig, space: SearchSpace) -> dict[str, int]:
 
 
 def _rows(run_dir: Path) -> list[dict[str, str]]:
-    """A trial's metric rows up to its last checkpoint (what a resume keeps)."""
-    info, metrics = run_dir / "checkpoint.json", run_dir / "metrics.csv"
-    if not info.is_file() or not metrics.is_file():
+    """A trial's metric rows, as far as they were written whole. Those past its last checkpoint are what a resume
+    trains again, to the same numbers (exact resume), so they are replayed too: a trial ASHA stopped between two
+    checkpoints is stopped again without training."""
+    metrics = run_dir / "metrics.csv"
+    if not metrics.is_file():
         return []
-    last = int(json.loads(info.read_text())["update"])
+    rows: list[dict[str, str]] = []
     with metrics.open(newline="") as f:
-        return [r for r in csv.DictReader(f) if int(r["update"]) <= last]
+        for r in csv.DictReader(f):
+            try:  # a row cut short by a kill ends the replay
+                int(r["update"]), int(r["step"]), float(r[METRIC] or "nan"), float(r["victim_return"] or "nan")
+            except (KeyError, TypeError, ValueError):
+                break
+            rows.append(r)
+    return rows
 
 
 def _report(row: dict[str, Any]) -> dict[str, float]:
@@ -240,10 +248,12 @@ def _run_trial(config: dict[str, Any]) -> None:
     run_dir = Path(config["run_dir"])
     finished = (run_dir / "evaluation.json").is_file()
     rows = _rows(run_dir) if run_dir.exists() else []
+    rows = [r for r in rows if finished or int(r["step"]) < cfg.steps]  # the last one waits for the evaluation
     for row in rows:
         _send(tune, row)
     if finished:
         return
+    replayed = max((int(r["step"]) for r in rows), default=0)
     if run_dir.exists() and not (run_dir / "checkpoint.json").exists():
         import shutil
 
@@ -252,6 +262,8 @@ def _run_trial(config: dict[str, Any]) -> None:
     last: list[dict[str, Any]] = []
 
     def on_update(row: dict[str, Any], c: AttackConfig) -> None:
+        if int(row["step"]) <= replayed:  # trained again after a resume: Tune has seen it
+            return
         if int(row["step"]) >= c.steps:  # the last update: reported once evaluated (ASHA stops a trial at max_t)
             last.append(row)
         else:
