@@ -87,6 +87,13 @@ def test_a_search_stops_losing_trials_evaluates_its_winner_and_records_it(tmp_pa
     assert f"spent {record['spent_steps']:,} steps" in result.output
     again = run("evaluate", "--adversary", str(out), "--attack", "adversary")  # the winner, from the search's top
     assert again.exit_code == 0, again.output
+    # its record keeps the trials; the report shows it as the attack "search", beside the others of a study
+    assert run("records", str(out), "--out", str(tmp_path / "rec")).exit_code == 0
+    assert json.loads((tmp_path / "rec" / "s" / "search.json").read_text()) == record
+    shown = run("report", str(tmp_path / "rec"), "--out", str(tmp_path / "report"), "--no-videos")
+    assert shown.exit_code == 0, shown.output
+    table = json.loads((tmp_path / "report" / "table.json").read_text())
+    assert [r["attack"] for r in table["rows"]] == ["none", "random", "search"], table
 
 
 @pytest.mark.slow

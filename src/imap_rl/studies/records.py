@@ -65,6 +65,8 @@ def _copy_whole(source: Path, files: tuple[str, ...], run_dir: Path) -> None:
 #: The small files of a finished run that are worth keeping in a repository (no checkpoint, no TensorBoard);
 #: a record keeps the metrics gzip-compressed (``metrics.csv.gz``, see :func:`rundir.compressed_metrics`).
 RECORD_FILES = ("config.json", "metrics.csv", "evaluation.json", "adversary.pt")
+OPTIONAL_RECORD_FILES = ("search.json",)
+"""Kept with a record where the run has them: a worst-case search's trials (:mod:`.search`)."""
 #: What an unfinished cell needs to resume elsewhere (its adversary snapshots, if it takes any, stay behind).
 RESUME_FILES = ("config.json", "metrics.csv", "checkpoint.pt", "checkpoint.json")
 
@@ -98,7 +100,7 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
         raise ImapError(f"--out {dest} is a file, not a folder")
     runs, open_runs = find_runs(sources)
     for run in runs:  # every source checked before anything is written
-        _no_links(run.path, RECORD_FILES)
+        _no_links(run.path, RECORD_FILES + OPTIONAL_RECORD_FILES)
     written = []
     for run in runs:
         target = Path(dest) / run.path.name
@@ -111,6 +113,9 @@ def copy_records(sources: list[Path], dest: Path, *, unfinished: bool = False) -
             if name == "metrics.csv":
                 atomic_write_bytes(target / METRICS_GZ, compressed_metrics(run.path))
             else:
+                atomic_write_bytes(target / name, (run.path / name).read_bytes())
+        for name in OPTIONAL_RECORD_FILES:
+            if (run.path / name).is_file():
                 atomic_write_bytes(target / name, (run.path / name).read_bytes())
         # a checkpoint copied earlier is not needed now, nor the uncompressed metrics it came with
         for name in sorted(set(RESUME_FILES) - set(RECORD_FILES) | {"metrics.csv"}):

@@ -456,7 +456,7 @@ def _conclude(
     }
     atomic_write_json(run_dir / "search.json", record)
     # the winner's run, at the search's top: evaluate --adversary RUN_DIR and render --adversary read it there
-    for name in ("config.json", "adversary.pt"):
+    for name in ("config.json", "adversary.pt", "metrics.csv"):  # the report draws the winner's curve as the search's
         atomic_write_bytes(run_dir / name, (Path(winner["run_dir"]) / name).read_bytes())
     evaluation = {**evaluation, "search": {"winner": winner["trial"], "settings": winner["settings"]}}
     atomic_write_json(run_dir / "evaluation.json", evaluation)

@@ -51,6 +51,8 @@ class Run:
     def spec(self) -> AttackSpec:
         from ...algo.config import AttackSpec
 
+        if "search" in self.evaluation:  # a worst-case search: its winner's settings are the search's to choose
+            return AttackSpec("search")
         return AttackSpec(self.config["method"], self.config["schedule"], self.variant)
 
     @property
@@ -230,6 +232,7 @@ def label_variants(runs: list[Run]) -> None:
     [advantage_units=per-stream]``. Settings that only change speed are ignored."""
     from ...algo.config import AttackConfig
 
+    runs = [r for r in runs if "search" not in r.evaluation]  # a search's settings are its own
     flats = []
     for r in runs:
         try:  # the defaults of today for fields an older run did not record, as a resume reads them
