@@ -139,3 +139,25 @@ def test_evaluate_out_in_proc_fails_before_the_evaluation():
     line = one_error_line(run("evaluate", "--episodes", "50", "--out", "/proc/x.json"))
     assert "--out /proc/x.json: nothing can be written in /proc" in line, line
     assert time.monotonic() - t0 < 20  # before 150 episodes, not after
+
+
+def test_no_lock_file_is_left_behind(tmp_path):
+    """A finished or failed command removes its lock file; a second holder still cannot take a held one."""
+    import pytest
+
+    from imap_rl.errors import ImapError
+    from imap_rl.io import exclusive_lock
+
+    lock = tmp_path / ".lock"
+    with exclusive_lock(lock, "the thing"):
+        assert lock.exists()
+        with pytest.raises(ImapError, match="the thing is in use by pid"):
+            with exclusive_lock(lock, "the thing"):
+                pass
+        assert lock.exists()  # the refused second holder leaves the first's file alone
+    assert not lock.exists()
+    with pytest.raises(RuntimeError), exclusive_lock(lock, "the thing"):
+        raise RuntimeError("failed")
+    assert not lock.exists()
+    run_dir = _tiny_run(tmp_path / "r")
+    assert not (run_dir / ".lock").exists()
