@@ -229,6 +229,14 @@ def _report(row: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def _identity(cfg: AttackConfig) -> dict[str, Any]:
+    """The settings that make a trial what it is (timing-only ones, e.g. thread counts, may differ on resume)."""
+    from ..algo.settings import settings_of
+
+    timing = {k for k, s in settings_of(AttackConfig).items() if s.role == "timing"}
+    return {k: v for k, v in cfg.to_dict().items() if k not in timing}
+
+
 def _send(tune: Any, row: dict[str, Any]) -> None:
     report = _report(row)
     if METRIC in report:  # before the first finished episodes there is nothing to judge
@@ -271,7 +279,7 @@ def _run_trial(config: dict[str, Any]) -> None:
 
     if run_dir.exists():
         _, header = RunDir.open(run_dir)
-        if AttackConfig.from_dict(header["config"]).to_dict() != cfg.to_dict():
+        if _identity(AttackConfig.from_dict(header["config"])) != _identity(cfg):
             raise ImapError(f"{run_dir} holds another trial's settings; move the search aside to start afresh")
         attack(resume=run_dir, on_update=on_update)
     else:
