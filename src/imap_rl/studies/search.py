@@ -27,6 +27,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -394,6 +395,7 @@ def worst_case_search(
         reduction_factor=space.eta,
         brackets=1,
     )
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C interrupts the search (resumable), not just Tune's loop
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
@@ -411,10 +413,17 @@ def worst_case_search(
                 failure_config=tune.FailureConfig(max_failures=0),
             ),
         )
-        tuner.fit()
+        grid = tuner.fit()
     finally:
         if started_here:
             ray.shutdown()
+    if grid.errors:  # a trial failed: the search is not what it would have been, so it is not concluded
+        first = (str(grid.errors[0]).strip().splitlines() or ["?"])[-1][:300]
+        raise ImapError(f"--method search: a trial failed ({first}); fix it and run the same command to go on")
+    results = [grid[i] for i in range(len(grid))]
+    spent = sum(int((r.metrics or {}).get("steps", 0)) for r in results)  # Tune's record, not the stopper's copy
+    if spent < plan["budget"] and len(grid) < len(settings):
+        raise ImapError("--method search was interrupted before its budget was spent; run the same command to go on")
     return _conclude(cfg, run_dir, settings, names, plan, time.perf_counter() - t0)
 
 
