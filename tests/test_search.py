@@ -120,3 +120,21 @@ def test_a_killed_search_resumes_to_the_same_search(tmp_path):
         json.loads((whole / "evaluation.json").read_text())["results"]
         == json.loads((killed / "evaluation.json").read_text())["results"]
     )
+
+
+@pytest.mark.slow
+def test_ctrl_c_interrupts_a_search_and_says_how_to_go_on(tmp_path):
+    out = tmp_path / "s"
+    (tmp_path / "space.toml").write_text(SMALL_SPACE)
+    args = [sys.executable, "-m", "imap_rl", "attack", "--method", "search", "--steps", "32768", "--space",
+            str(tmp_path / "space.toml"), "--run-dir", str(out), *SMALL]  # fmt: skip
+    p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+    deadline = time.time() + 600
+    while not (out / "trials" / "trial-00001").exists() and time.time() < deadline:
+        time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("interrupted; to go on from the last checkpoint: imap-rl attack")
+    assert not (out / "search.json").exists() and not (out / "evaluation.json").exists()
