@@ -84,8 +84,7 @@ class AttackConfig:
     """Processes that step the environments and the victim during training (2 uses both cores)."""
     sim_threads: int = setting(2, role="timing")
     """Threads running MuJoCo's steps inside each process (single-agent tasks and games; results
-    unchanged; on this 2-core machine 2 threads gave −1 … +17 % steps/s on Hopper/Ant and 1.8× on
-    the games' collection, docs/performance.md)."""
+    unchanged; what they gain is measured in docs/performance.md)."""
     sim_backend: str = setting("direct", role="timing")
     """Simulation of the single-agent tasks: direct (our vectorised stepping of the same MuJoCo
     models, identical dynamics and results, faster) or gymnasium (each environment's env.step)."""

@@ -9,10 +9,9 @@ games: the highest ASR). ``RUN_DIR/portfolio.json`` records the ranking; ``imap-
 Why these attacks: the robust zoo table (``experiments/dense-zoo/report/comparison.md``, "Which attack to try
 first"; ``docs/results.md``) measures, for each attack and each pair, how far it falls short of each row's strongest
 attack (in points of the victim's clean return), summed over the rows with SA-RL and all four regularisers. No attack
-is the strongest on every row. IMAP-SC and IMAP-PC tie as the best single attacks (50 points over 13 rows) and
-IMAP-PC with IMAP-R is the best pair (22 points, at most 10 on a row; IMAP-R with IMAP-D 23, SA-RL with IMAP-R 25):
-IMAP-R is strongest where IMAP-PC is weak (ATLA-PPO HalfCheetah, PPO Walker2d). The test suite holds
-:data:`PORTFOLIO` to the committed table's best pair and best single attack (each within one point). In games
+is the strongest on every row; IMAP-PC with IMAP-R is the best pair there (IMAP-R is strongest where IMAP-PC is
+weak), and IMAP-PC is within a point of the best single attack. The test suite holds :data:`PORTFOLIO` to the
+committed table's best pair and best single attack (each within one point). In games
 IMAP-PC+BR learns first and AP-MARL ends ahead at 20M (``docs/results.md``, "YouShallNotPass"), so both are run.
 """
 

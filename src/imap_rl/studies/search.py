@@ -14,11 +14,11 @@ select on the very episodes it is scored on); its evaluation becomes ``RUN_DIR/e
 ``adversary``) and ``RUN_DIR/search.json`` records every trial (settings, steps, curve summary, outcome), the
 steps spent on trials that lost, and the wall time.
 
-Determinism and resume: trials run one at a time, each with both cores (MuJoCo in two threads, torch in two), so
-ASHA's decisions depend on the results alone and the same seed gives the same search. The search resumes by
-running the same command again: nothing of Tune's own state is read back (it is pickled, and nothing from a
-file may run code); instead the trials are drawn again from the seed, each trial replays to Tune what its run
-directory holds (the metrics up to its last checkpoint, instantly) and trains on from there with the exact
+Determinism and resume: trials run one at a time, each with both cores (MuJoCo in two threads, the critics in
+their own process), so ASHA's decisions depend on the results alone and the same seed gives the same search. The
+search resumes by running the same command again: nothing of Tune's own state is read back (it is pickled, and
+nothing from a file may run code); instead the trials are drawn again from the seed, each trial replays to Tune
+what its run directory holds (the metrics it wrote, instantly) and trains on from its last checkpoint with the exact
 resume of any attack run, so Tune sees the same reports and takes the same decisions.
 """
 
@@ -177,7 +177,7 @@ def trial_config(cfg: AttackConfig, settings: dict[str, Any], trial_steps: int) 
         steps=steps,
         ppo=ppo,
         sim_threads=2,
-        torch_threads=2,
+        torch_threads=1,  # beside the critics' process and MuJoCo's threads, one torch thread is the fastest
     )
 
 

@@ -17,8 +17,8 @@ with the package live in ``imap_rl/victims/data/trained`` and are found after it
 
 ``imap-rl pack-victim NAME --out DIR`` (:func:`pack`) writes the victim as an attack reads it: the model zip
 with the policy's acting network only (SAC's actor; PPO's policy layers and ``log_std``), without the critics
-and optimiser states that only a further training needs — the SAC ant of ``ant-waypoints`` (four 256-unit
-layers) shrinks from 10.1 MB to 0.86 MB. Its card is the original's with the new sha256 and a ``packed``
+and optimiser states that only a further training needs (``docs/victims.md`` gives the sizes of the packed
+victims that ship). Its card is the original's with the new sha256 and a ``packed``
 entry naming the full files' sha256; it loads, and acts, as the full victim does, and ``--init`` refuses it.
 """
 
