@@ -440,10 +440,7 @@ def _conclude(
         path = run_dir / "trials" / name
         if not path.exists():
             continue
-        rows = []
-        if (path / "metrics.csv").is_file():
-            with (path / "metrics.csv").open(newline="") as f:
-                rows = list(csv.DictReader(f))
+        rows = _rows(path)  # the rows written whole, as the replay reads them
         finished = (path / "evaluation.json").is_file()
         trials.append(
             {
